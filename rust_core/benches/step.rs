@@ -1,0 +1,66 @@
+//! Control-step throughput at the default rates (control 100 Hz, physics 1 kHz: 10 RK4
+//! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024.
+//!
+//! cargo bench -p carfollow-core --bench step
+
+use std::hint::black_box;
+
+use carfollow_core::batch::{Batch, BatchBuffers};
+use carfollow_core::scenario::ScenarioName;
+use carfollow_core::{Config, Task};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+
+/// `Random-v0`'s defaults: 60 s episodes of random leader behaviour.
+fn cfg() -> Config {
+    Config { scenario: ScenarioName::Random, ..Default::default() }
+}
+
+/// A gentle constant action. The follower does not steer, so it leaves the road at the
+/// leader's lane changes and episodes end every few hundred steps: resets (a new random
+/// scenario each) are part of the measured cost, as in training.
+const ACTION: [f64; 2] = [0.02, 0.0];
+
+fn single(c: &mut Criterion) {
+    let mut g = c.benchmark_group("single");
+    g.throughput(Throughput::Elements(1));
+    let mut task = Task::new(&cfg(), 1).unwrap();
+    let mut obs = [0f32; 17];
+    g.bench_function("task_step", |b| {
+        b.iter(|| {
+            if task.done() {
+                let seed = task.state().episode.seed + 1;
+                task.reset(seed).unwrap();
+            }
+            let o = task.step(black_box(ACTION)).unwrap();
+            task.observe(&mut obs);
+            black_box((o, task.info_values()));
+        })
+    });
+    g.finish();
+}
+
+fn batch(c: &mut Criterion) {
+    let mut g = c.benchmark_group("batch");
+    for n in [64usize, 1024] {
+        let seeds: Vec<u64> = (0..n as u64).collect();
+        let mut b = Batch::uniform(&cfg(), &seeds, 0).unwrap();
+        let mut buf = BatchBuffers::for_batch(&b);
+        let actions: Vec<f64> = ACTION.iter().copied().cycle().take(2 * n).collect();
+        let mut reset = vec![false; n];
+        let mut reset_seeds = seeds.clone();
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("step_{n}"), |bench| {
+            bench.iter(|| {
+                b.step_or_reset(black_box(&actions), &reset, &reset_seeds, buf.out()).unwrap();
+                for (i, r) in reset.iter_mut().enumerate() {
+                    *r = buf.terminated[i] || buf.truncated[i];
+                    reset_seeds[i] += *r as u64 * n as u64;
+                }
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, single, batch);
+criterion_main!(benches);

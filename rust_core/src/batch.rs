@@ -1,0 +1,257 @@
+//! Many independent pairs stepped in parallel (rayon), each with its own configuration and
+//! seed, writing into caller-owned buffers: no allocation per step, and the same numbers as
+//! the same pairs stepped one by one, whatever the thread count.
+
+use rayon::prelude::*;
+
+use crate::config::Config;
+use crate::error::{Error, Result, inconsistent};
+use crate::reward::RewardTerms;
+use crate::task::{INFO_LEN, Task};
+
+/// Number of reward terms per env in [`BatchOut::terms`].
+pub const TERMS_LEN: usize = RewardTerms::NAMES.len();
+
+/// Where a batch step writes, one row per env.
+#[derive(Debug)]
+pub struct BatchOut<'a> {
+    /// Observations, `n * obs_len`.
+    pub obs: &'a mut [f32],
+    /// Rewards, `n`.
+    pub rewards: &'a mut [f64],
+    /// Terminated flags, `n`.
+    pub terminated: &'a mut [bool],
+    /// Truncated flags, `n`.
+    pub truncated: &'a mut [bool],
+    /// Diagnostics of [`crate::task::INFO_FIELDS`], `n * INFO_LEN`.
+    pub info: &'a mut [f64],
+    /// Reward terms of [`RewardTerms::NAMES`], `n * TERMS_LEN`.
+    pub terms: &'a mut [f64],
+}
+
+/// Owned buffers for [`Batch::step`], for Rust callers.
+#[derive(Debug, Clone, Default)]
+pub struct BatchBuffers {
+    /// Observations.
+    pub obs: Vec<f32>,
+    /// Rewards.
+    pub rewards: Vec<f64>,
+    /// Terminated flags.
+    pub terminated: Vec<bool>,
+    /// Truncated flags.
+    pub truncated: Vec<bool>,
+    /// Diagnostics.
+    pub info: Vec<f64>,
+    /// Reward terms.
+    pub terms: Vec<f64>,
+}
+
+impl BatchBuffers {
+    /// Buffers sized for `batch`.
+    pub fn for_batch(batch: &Batch) -> Self {
+        let n = batch.len();
+        Self {
+            obs: vec![0.0; n * batch.obs_len()],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            info: vec![0.0; n * INFO_LEN],
+            terms: vec![0.0; n * TERMS_LEN],
+        }
+    }
+
+    /// The buffers as a [`BatchOut`].
+    pub fn out(&mut self) -> BatchOut<'_> {
+        BatchOut {
+            obs: &mut self.obs,
+            rewards: &mut self.rewards,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            info: &mut self.info,
+            terms: &mut self.terms,
+        }
+    }
+}
+
+/// A batch of [`Task`]s.
+#[derive(Debug)]
+pub struct Batch {
+    tasks: Vec<Task>,
+    obs_len: usize,
+    pool: Option<rayon::ThreadPool>,
+}
+
+/// Envs per rayon job: enough work per job to amortize scheduling.
+const MIN_CHUNK: usize = 8;
+
+impl Batch {
+    /// `cfgs.len()` envs, env `i` with `cfgs[i]` and `seeds[i]`. All must observe in the same
+    /// mode. `threads = 0` uses rayon's global pool.
+    pub fn new(cfgs: &[Config], seeds: &[u64], threads: usize) -> Result<Self> {
+        if cfgs.is_empty() {
+            return Err(inconsistent("", "num_envs", "a batch needs at least one env"));
+        }
+        if seeds.len() != cfgs.len() {
+            return Err(Error::Shape { field: "seeds".into(), got: seeds.len(), expected: cfgs.len() });
+        }
+        let mode = cfgs[0].observation;
+        if let Some(i) = cfgs.iter().position(|c| c.observation != mode) {
+            return Err(inconsistent("", &format!("configs[{i}].observation"), "every env of a batch must observe in the same mode"));
+        }
+        let pool = if threads > 0 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| Error::State(format!("cannot start {threads} threads: {e}")))?,
+            )
+        } else {
+            None
+        };
+        let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::new(c, s)).collect::<Result<Vec<_>>>()?;
+        Ok(Self { tasks, obs_len: mode.len(), pool })
+    }
+
+    /// `n` envs sharing one configuration.
+    pub fn uniform(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self> {
+        Self::new(&vec![*cfg; seeds.len()], seeds, threads)
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Whether the batch is empty (never: construction needs one env).
+    pub fn is_empty(&self) -> bool {
+        self.tasks.is_empty()
+    }
+
+    /// Observation length of every env.
+    pub fn obs_len(&self) -> usize {
+        self.obs_len
+    }
+
+    /// The envs.
+    pub fn tasks(&self) -> &[Task] {
+        &self.tasks
+    }
+
+    /// Env `i`, mutable (for snapshots and restores).
+    pub fn task_mut(&mut self, i: usize) -> Result<&mut Task> {
+        let n = self.tasks.len();
+        self.tasks.get_mut(i).ok_or_else(|| Error::State(format!("env index {i} out of range for {n} envs")))
+    }
+
+    fn check_out(&self, out: &BatchOut<'_>) -> Result<()> {
+        let n = self.len();
+        for (field, got, expected) in [
+            ("obs", out.obs.len(), n * self.obs_len),
+            ("rewards", out.rewards.len(), n),
+            ("terminated", out.terminated.len(), n),
+            ("truncated", out.truncated.len(), n),
+            ("info", out.info.len(), n * INFO_LEN),
+            ("terms", out.terms.len(), n * TERMS_LEN),
+        ] {
+            if got != expected {
+                return Err(Error::Shape { field: field.into(), got, expected });
+            }
+        }
+        Ok(())
+    }
+
+    /// Resets every env with its seed and writes the first observations and diagnostics.
+    pub fn reset(&mut self, seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
+        let mask = vec![true; self.len()];
+        let actions = vec![0.0; 2 * self.len()];
+        self.step_or_reset(&actions, &mask, seeds, out)
+    }
+
+    /// Steps every env with its row of `actions` (`n * 2`, normalized), except that envs with
+    /// `reset[i]` are reset with `seeds[i]` instead (their action is ignored, reward 0, flags
+    /// false): Gymnasium's next-step autoreset. All inputs are checked before any env moves,
+    /// so an error leaves every env as it was.
+    pub fn step_or_reset(&mut self, actions: &[f64], reset: &[bool], seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
+        let n = self.len();
+        for (field, got, expected) in [("actions", actions.len(), 2 * n), ("reset", reset.len(), n), ("seeds", seeds.len(), n)] {
+            if got != expected {
+                return Err(Error::Shape { field: field.into(), got, expected });
+            }
+        }
+        self.check_out(&out)?;
+        for (i, (task, a)) in self.tasks.iter().zip(actions.chunks_exact(2)).enumerate() {
+            if reset[i] {
+                continue;
+            }
+            for (j, name) in ["torque", "steering"].into_iter().enumerate() {
+                if !a[j].is_finite() {
+                    return Err(Error::NonFiniteAction { field: format!("actions[{i}, {j}] ({name})"), value: a[j] });
+                }
+            }
+            if task.done() {
+                return Err(Error::State(format!("env {i} has ended its episode; reset it before stepping")));
+            }
+        }
+        let obs_len = self.obs_len;
+        let BatchOut { obs, rewards, terminated, truncated, info, terms } = out;
+        let (pool, tasks) = (&self.pool, &mut self.tasks);
+        let mut work = move || {
+            tasks
+                .par_iter_mut()
+                .zip(actions.par_chunks_exact(2))
+                .zip(obs.par_chunks_exact_mut(obs_len))
+                .zip(info.par_chunks_exact_mut(INFO_LEN))
+                .zip(terms.par_chunks_exact_mut(TERMS_LEN))
+                .zip(rewards.par_iter_mut().zip(terminated.par_iter_mut()).zip(truncated.par_iter_mut()))
+                .zip(reset.par_iter().zip(seeds.par_iter()))
+                .with_min_len(MIN_CHUNK)
+                .try_for_each(|((((((task, a), o), inf), te), ((r, term), trunc)), (&rs, &seed))| -> Result<()> {
+                    if rs {
+                        task.reset(seed)?;
+                        (*r, *term, *trunc) = (0.0, false, false);
+                    } else {
+                        let step = task.step([a[0], a[1]])?;
+                        (*r, *term, *trunc) = (step.reward, step.terminated, step.truncated);
+                    }
+                    task.observe(o);
+                    inf.copy_from_slice(&task.info_values());
+                    te.copy_from_slice(&task.terms().values());
+                    Ok(())
+                })
+        };
+        match pool {
+            Some(pool) => pool.install(work),
+            None => work(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::ScenarioName;
+
+    #[test]
+    fn shape_errors_name_the_buffer() {
+        let mut b = Batch::uniform(&Config::default(), &[1, 2], 0).unwrap();
+        let mut buf = BatchBuffers::for_batch(&b);
+        let e = b.step_or_reset(&[0.0; 3], &[false; 2], &[0; 2], buf.out()).unwrap_err();
+        assert_eq!(e.to_string(), "actions has length 3, expected 4");
+        buf.obs.pop();
+        let e = b.step_or_reset(&[0.0; 4], &[false; 2], &[0; 2], buf.out()).unwrap_err();
+        assert!(e.to_string().starts_with("obs has length"));
+        assert!(Batch::uniform(&Config::default(), &[], 0).is_err());
+    }
+
+    #[test]
+    fn a_bad_action_moves_no_env() {
+        let cfg = Config { scenario: ScenarioName::Random, ..Default::default() };
+        let mut b = Batch::uniform(&cfg, &[1, 2, 3], 0).unwrap();
+        let before: Vec<_> = b.tasks().iter().map(|t| t.state()).collect();
+        let mut buf = BatchBuffers::for_batch(&b);
+        let e = b.step_or_reset(&[0.0, 0.0, 0.0, 0.0, f64::NAN, 0.0], &[false; 3], &[0; 3], buf.out()).unwrap_err();
+        assert_eq!(e.to_string(), "actions[2, 0] (torque) must be finite, got NaN");
+        let after: Vec<_> = b.tasks().iter().map(|t| t.state()).collect();
+        assert_eq!(before, after);
+    }
+}

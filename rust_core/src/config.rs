@@ -1,0 +1,174 @@
+//! The whole configuration of one environment: one struct per concern, read from JSON or (in
+//! the Python bindings) from a dict, with unknown keys rejected and every value range-checked.
+
+use serde::{Deserialize, Serialize};
+
+use crate::controller::ControllerParams;
+use crate::error::{Error, Interval, Result, check, inconsistent};
+use crate::observer::ObserverParams;
+use crate::reward::RewardParams;
+use crate::scenario::{RandomScenarioParams, RoadParams, ScenarioName};
+use crate::sensors::SensorParams;
+use crate::spacing::SpacingPolicy;
+use crate::task::{ObservationMode, TerminationParams};
+use crate::vehicle::VehicleParams;
+
+/// Simulation and control rates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TimingParams {
+    /// Physics rate [Hz]: RK4 step, sensors and observers.
+    pub physics_hz: f64,
+    /// Control rate [Hz]: one policy action (one `step()`) per control period, held over
+    /// `physics_hz / control_hz` physics substeps.
+    pub control_hz: f64,
+}
+
+impl Default for TimingParams {
+    fn default() -> Self {
+        Self { physics_hz: 1000.0, control_hz: 100.0 }
+    }
+}
+
+impl TimingParams {
+    /// Checks the rates; the physics rate must be a whole multiple of the control rate.
+    pub fn validate(&self, p: &str) -> Result<()> {
+        // The low-speed tire model is stiff (~120/s at low_speed = 1 m/s): RK4 needs dt <= ~20 ms.
+        check(p, "physics_hz", self.physics_hz, Interval::closed(100.0, 100_000.0))?;
+        check(p, "control_hz", self.control_hz, Interval::closed(1.0, self.physics_hz))?;
+        let ratio = self.physics_hz / self.control_hz;
+        if (ratio - ratio.round()).abs() > 1e-9 * ratio {
+            return Err(inconsistent(p, "physics_hz", format!(
+                "must be a whole multiple of control_hz ({} / {} = {ratio})",
+                self.physics_hz, self.control_hz
+            )));
+        }
+        Ok(())
+    }
+
+    /// Physics steps per control step.
+    pub fn substeps(&self) -> u32 {
+        (self.physics_hz / self.control_hz).round() as u32
+    }
+
+    /// Physics step [s].
+    pub fn physics_dt(&self) -> f64 {
+        1.0 / self.physics_hz
+    }
+
+    /// Control step [s].
+    pub fn control_dt(&self) -> f64 {
+        1.0 / self.control_hz
+    }
+}
+
+/// Everything that configures one environment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Which scenario each episode runs.
+    pub scenario: ScenarioName,
+    /// Bounds of the random scenario.
+    pub random: RandomScenarioParams,
+    /// Rates.
+    pub timing: TimingParams,
+    /// Both cars' parameters (the leader uses only the geometry).
+    pub vehicle: VehicleParams,
+    /// The road.
+    pub road: RoadParams,
+    /// Sensor noise and sample rates.
+    pub sensors: SensorParams,
+    /// Observer gains.
+    pub observer: ObserverParams,
+    /// Desired-gap policy (shared by the reward and the reference controller).
+    pub spacing: SpacingPolicy,
+    /// The reference controller's gains.
+    pub controller: ControllerParams,
+    /// Reward weights.
+    pub reward: RewardParams,
+    /// When an episode ends early.
+    pub termination: TerminationParams,
+    /// What the agent observes.
+    pub observation: ObservationMode,
+}
+
+impl Config {
+    /// Checks every section.
+    pub fn validate(&self) -> Result<()> {
+        self.timing.validate("timing")?;
+        self.vehicle.validate("vehicle")?;
+        self.road.validate("road")?;
+        self.random.validate("random")?;
+        self.sensors.validate("sensors", self.timing.physics_hz)?;
+        self.observer.validate("observer")?;
+        self.spacing.validate("spacing")?;
+        self.controller.validate("controller")?;
+        self.reward.validate("reward")?;
+        self.termination.validate("termination")
+    }
+
+    /// Reads a configuration from JSON (missing keys take their defaults) and validates it.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let mut de = serde_json::Deserializer::from_str(text);
+        let cfg: Self = deserialize(&mut de)?;
+        de.end().map_err(|e| Error::Parse { path: ".".into(), reason: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration as JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("plain data always serializes")
+    }
+}
+
+/// Deserializes `T` from any serde source, reporting the dotted path of a failure.
+pub fn deserialize<'de, T: Deserialize<'de>, D: serde::Deserializer<'de>>(de: D) -> Result<T>
+where
+    D::Error: std::fmt::Display,
+{
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        Error::Parse { path, reason: e.into_inner().to_string() }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_round_trip_and_defaults() {
+        let cfg = Config::from_json("{}").unwrap();
+        assert_eq!(cfg, Config::default());
+        let back = Config::from_json(&cfg.to_json()).unwrap();
+        assert_eq!(back, cfg);
+        let cfg = Config::from_json(r#"{"vehicle": {"mass": 1800}, "scenario": "stop-and-go"}"#).unwrap();
+        assert_eq!(cfg.vehicle.mass, 1800.0);
+        assert_eq!(cfg.scenario, ScenarioName::StopAndGo);
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_name_their_path() {
+        let e = Config::from_json(r#"{"vehicle": {"mas": 1800}}"#).unwrap_err().to_string();
+        assert!(e.contains("vehicle") && e.contains("unknown field `mas`") && e.contains("mass"), "{e}");
+        let e = Config::from_json(r#"{"timing": {"physics_hz": "fast"}}"#).unwrap_err().to_string();
+        assert!(e.contains("timing.physics_hz") && e.contains("invalid type"), "{e}");
+        let e = Config::from_json(r#"{"scenario": "highway"}"#).unwrap_err().to_string();
+        assert!(e.contains("unknown variant `highway`") && e.contains("lane_change"), "{e}");
+        let e = Config::from_json(r#"{"vehicle": {"mass": 1800}} trailing"#).unwrap_err().to_string();
+        assert!(e.contains("trailing"), "{e}");
+    }
+
+    #[test]
+    fn impossible_values_are_rejected() {
+        let e = Config::from_json(r#"{"vehicle": {"mass": -5}}"#).unwrap_err().to_string();
+        assert!(e.contains("vehicle.mass = -5"), "{e}");
+        let e = Config::from_json(r#"{"timing": {"physics_hz": 1000, "control_hz": 300}}"#).unwrap_err().to_string();
+        assert!(e.contains("timing.physics_hz") && e.contains("whole multiple"), "{e}");
+        let e = Config::from_json(r#"{"timing": {"control_hz": 0}}"#).unwrap_err().to_string();
+        assert!(e.contains("timing.control_hz = 0"), "{e}");
+        let t = TimingParams { physics_hz: 1000.0, control_hz: 100.0 };
+        assert_eq!(t.substeps(), 10);
+    }
+}

@@ -1,0 +1,46 @@
+//! # carfollow-core
+//!
+//! Leader-follower car following as in Chaibet, Boukhnifer & Larouci, "State Estimation for
+//! Integrated Longitudinal and Lateral Car Following Control" (IEEE CCA 2009), with the
+//! equations, signs and open choices fixed by `MODEL.md`:
+//!
+//! - [`vehicle`]: the follower's 3-DOF model with linear tires (eq. 1-4), finite down to standstill;
+//! - [`leader`]: the leader as a kinematic car on a scripted path;
+//! - [`relative`]: the pair's relative kinematics (eq. 5-8);
+//! - [`sensors`]: what the follower measures (Table 1), with optional noise and sample rates;
+//! - [`observer`]: the sub-optimal second-order sliding-mode observers (sec. III);
+//! - [`controller`]: the twisting-algorithm sliding-mode controller (sec. IV);
+//! - [`scenario`]: the paper's lane change and stop and go, and a seeded random generator;
+//! - [`sim`]: one pair, RK4 in the global frame; [`task`]: the RL task on top of it;
+//! - [`batch`]: many pairs in parallel.
+//!
+//! Pure Rust on nalgebra; the Python bindings live behind the `python` feature.
+
+pub mod batch;
+pub mod config;
+pub mod controller;
+pub mod error;
+pub mod integrate;
+pub mod leader;
+pub mod observer;
+pub mod paper;
+pub mod relative;
+pub mod reward;
+pub mod scenario;
+pub mod sensors;
+pub mod sim;
+pub mod spacing;
+pub mod task;
+pub mod vehicle;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use batch::{Batch, BatchBuffers, BatchOut};
+pub use config::{Config, TimingParams};
+pub use controller::{ControllerInput, ControllerParams, SlidingModeController};
+pub use error::{Error, Result};
+pub use scenario::{Scenario, ScenarioName};
+pub use sim::{Sim, Truth};
+pub use task::{ObservationMode, Task};
+pub use vehicle::{Command, VehicleParams, VehicleState};

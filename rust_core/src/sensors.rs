@@ -1,0 +1,222 @@
+//! Sensors: the measured set of the paper's Table 1, each with optional Gaussian noise and an
+//! optional sample rate (zero-order hold between samples). Noise-free at every physics step
+//! by default, as in the paper.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Interval, Result, check, join};
+
+/// What the follower can measure (Table 1) plus its own lateral speed, which the paper takes
+/// as known to the follower's state estimator. Everything else about the pair is hidden.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// Leader speed `vxl` [m/s].
+    pub vxl: f64,
+    /// Follower speed `vxs` [m/s].
+    pub vxs: f64,
+    /// Follower heading `psi_s` [rad].
+    pub psi_s: f64,
+    /// Follower yaw rate `rs` [rad/s] (gyro).
+    pub rs: f64,
+    /// Follower lateral speed `vys` [m/s].
+    pub vys: f64,
+    /// Longitudinal offset `dxr` [m] (LiDAR).
+    pub dxr: f64,
+    /// Lateral offset `dyr` [m] (camera).
+    pub dyr: f64,
+    /// Relative heading `psi_r` [rad] (stereo vision).
+    pub psi_r: f64,
+}
+
+/// Number of measured channels.
+pub const CHANNELS: usize = 8;
+
+impl Measurement {
+    fn to_array(self) -> [f64; CHANNELS] {
+        [self.vxl, self.vxs, self.psi_s, self.rs, self.vys, self.dxr, self.dyr, self.psi_r]
+    }
+    fn from_array(a: [f64; CHANNELS]) -> Self {
+        Self { vxl: a[0], vxs: a[1], psi_s: a[2], rs: a[3], vys: a[4], dxr: a[5], dyr: a[6], psi_r: a[7] }
+    }
+}
+
+/// Noise and sampling of one sensor.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Channel {
+    /// Standard deviation of additive white Gaussian noise, in the signal's unit.
+    pub noise_std: f64,
+    /// Sample rate [Hz]; 0 samples at every physics step. Between samples the last one is held.
+    pub rate_hz: f64,
+}
+
+/// One [`Channel`] per measured signal.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorParams {
+    /// Leader speed `vxl` [m/s].
+    pub leader_speed: Channel,
+    /// Follower speed `vxs` [m/s] (odometry).
+    pub follower_speed: Channel,
+    /// Follower heading `psi_s` [rad].
+    pub heading: Channel,
+    /// Follower yaw rate `rs` [rad/s] (gyro).
+    pub yaw_rate: Channel,
+    /// Follower lateral speed `vys` [m/s].
+    pub lateral_speed: Channel,
+    /// Longitudinal offset `dxr` [m] (LiDAR).
+    pub lidar: Channel,
+    /// Lateral offset `dyr` [m] (camera).
+    pub camera: Channel,
+    /// Relative heading `psi_r` [rad] (stereo vision).
+    pub stereo: Channel,
+}
+
+const NAMES: [&str; CHANNELS] =
+    ["leader_speed", "follower_speed", "heading", "yaw_rate", "lateral_speed", "lidar", "camera", "stereo"];
+
+impl SensorParams {
+    fn channels(&self) -> [Channel; CHANNELS] {
+        [
+            self.leader_speed,
+            self.follower_speed,
+            self.heading,
+            self.yaw_rate,
+            self.lateral_speed,
+            self.lidar,
+            self.camera,
+            self.stereo,
+        ]
+    }
+
+    /// Checks noise levels and rates (a rate may not exceed the physics rate).
+    pub fn validate(&self, prefix: &str, physics_hz: f64) -> Result<()> {
+        for (name, ch) in NAMES.iter().zip(self.channels()) {
+            let p = join(prefix, name);
+            check(&p, "noise_std", ch.noise_std, Interval::closed(0.0, 100.0))?;
+            check(&p, "rate_hz", ch.rate_hz, Interval::closed(0.0, physics_hz))?;
+        }
+        Ok(())
+    }
+
+    /// Whether any channel is noisy.
+    pub fn is_noisy(&self) -> bool {
+        self.channels().iter().any(|c| c.noise_std > 0.0)
+    }
+}
+
+/// The sensor suite of one follower: seeded noise and zero-order holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sensors {
+    channels: [Channel; CHANNELS],
+    /// Every channel noise-free at the physics rate: readings are the truth.
+    ideal: bool,
+    physics_hz: f64,
+    rng: ChaCha8Rng,
+    held: [f64; CHANNELS],
+    last_sample: [u64; CHANNELS],
+}
+
+impl Sensors {
+    /// A suite whose noise stream is fixed by `seed`.
+    pub fn new(params: &SensorParams, physics_hz: f64, seed: u64) -> Self {
+        Self {
+            channels: params.channels(),
+            ideal: params.channels().iter().all(|c| c.noise_std == 0.0 && c.rate_hz == 0.0),
+            physics_hz,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            held: [0.0; CHANNELS],
+            last_sample: [0; CHANNELS],
+        }
+    }
+
+    /// Reads the sensors at physics step `step` given the true values; `step == 0` samples
+    /// every channel.
+    #[inline]
+    pub fn measure(&mut self, truth: &Measurement, step: u64) -> Measurement {
+        if self.ideal {
+            self.held = truth.to_array();
+            return *truth;
+        }
+        let truth = truth.to_array();
+        for (i, &ch) in self.channels.iter().enumerate() {
+            let due = if ch.rate_hz == 0.0 {
+                true
+            } else {
+                // Index of the sample period that `step` falls in.
+                let idx = (step as f64 * ch.rate_hz / self.physics_hz + 1e-9).floor() as u64;
+                let due = step == 0 || idx != self.last_sample[i];
+                self.last_sample[i] = idx;
+                due
+            };
+            if due {
+                let noise = if ch.noise_std > 0.0 {
+                    ch.noise_std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut self.rng)
+                } else {
+                    0.0
+                };
+                self.held[i] = truth[i] + noise;
+            }
+        }
+        Measurement::from_array(self.held)
+    }
+
+    /// The last reading.
+    pub fn last(&self) -> Measurement {
+        Measurement::from_array(self.held)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth(v: f64) -> Measurement {
+        Measurement::from_array([v; CHANNELS])
+    }
+
+    #[test]
+    fn noise_free_by_default_passes_truth_through() {
+        let mut s = Sensors::new(&SensorParams::default(), 1000.0, 1);
+        for k in 0..10 {
+            assert_eq!(s.measure(&truth(k as f64), k), truth(k as f64));
+        }
+    }
+
+    #[test]
+    fn zero_order_hold_at_the_sample_rate() {
+        let params = SensorParams { lidar: Channel { noise_std: 0.0, rate_hz: 100.0 }, ..Default::default() };
+        let mut s = Sensors::new(&params, 1000.0, 1);
+        let lidar: Vec<f64> = (0..25).map(|k| s.measure(&truth(k as f64), k).dxr).collect();
+        assert_eq!(&lidar[..12], &[0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 10., 10.]);
+        assert_eq!(lidar[20], 20.0);
+        // Other channels are unaffected.
+        assert_eq!(s.measure(&truth(7.0), 25).vxl, 7.0);
+    }
+
+    #[test]
+    fn noise_is_seeded_and_has_the_right_spread() {
+        let params = SensorParams { camera: Channel { noise_std: 0.1, rate_hz: 0.0 }, ..Default::default() };
+        let draw = |seed| {
+            let mut s = Sensors::new(&params, 1000.0, seed);
+            (0..20_000).map(|k| s.measure(&truth(1.0), k).dyr - 1.0).collect::<Vec<_>>()
+        };
+        let a = draw(3);
+        assert_eq!(a, draw(3));
+        assert_ne!(a, draw(4));
+        let mean = a.iter().sum::<f64>() / a.len() as f64;
+        let sd = (a.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / a.len() as f64).sqrt();
+        assert!(mean.abs() < 0.004 && (sd - 0.1).abs() < 0.003, "mean {mean} sd {sd}");
+    }
+
+    #[test]
+    fn validation() {
+        let p = SensorParams { stereo: Channel { noise_std: -1.0, rate_hz: 0.0 }, ..Default::default() };
+        assert!(p.validate("sensors", 1000.0).unwrap_err().to_string().contains("sensors.stereo.noise_std"));
+        let p = SensorParams { lidar: Channel { noise_std: 0.0, rate_hz: 2000.0 }, ..Default::default() };
+        assert!(p.validate("sensors", 1000.0).unwrap_err().to_string().contains("sensors.lidar.rate_hz = 2000"));
+    }
+}

@@ -1,0 +1,113 @@
+//! A batch of pairs gives bit-identical numbers to the same pairs stepped one by one, for any
+//! thread count, including next-step autoresets.
+
+use carfollow_core::batch::{Batch, BatchBuffers, TERMS_LEN};
+use carfollow_core::scenario::ScenarioName;
+use carfollow_core::sensors::Channel;
+use carfollow_core::task::{INFO_LEN, ObservationMode, OBS_MAX, Task};
+use carfollow_core::Config;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn configs() -> Vec<Config> {
+    let mut noisy = Config { scenario: ScenarioName::Random, ..Default::default() };
+    noisy.sensors.lidar = Channel { noise_std: 0.05, rate_hz: 20.0 };
+    noisy.sensors.camera = Channel { noise_std: 0.02, rate_hz: 0.0 };
+    let mut slow = Config { scenario: ScenarioName::StopAndGo, ..Default::default() };
+    slow.timing.control_hz = 20.0;
+    vec![
+        Config::default(),
+        Config { scenario: ScenarioName::Random, ..Default::default() },
+        noisy,
+        slow,
+        Config { scenario: ScenarioName::Random, ..Default::default() },
+    ]
+}
+
+fn actions(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
+    // Mostly gentle actions (episodes last), sometimes wild ones (episodes end).
+    (0..2 * n).map(|_| (rng.next_u64() % 2001) as f64 / 1000.0 - 1.0).map(|a| a * 0.2).collect()
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn batch_matches_single_envs_for_any_thread_count() {
+    let cfgs = configs();
+    let n = cfgs.len();
+    let seeds: Vec<u64> = (0..n as u64).map(|i| 100 + i).collect();
+    let steps = 600;
+
+    // Reference: one Task per env, stepped alone, with autoreset after each episode end.
+    let mut singles: Vec<Task> = cfgs.iter().zip(&seeds).map(|(c, &s)| Task::new(c, s).unwrap()).collect();
+    let mut reference = Vec::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut done = vec![false; n];
+    let mut reset_count = vec![0u64; n];
+    for _ in 0..steps {
+        let a = actions(&mut rng, n);
+        let mut row = Vec::new();
+        for i in 0..n {
+            let (r, term, trunc) = if done[i] {
+                reset_count[i] += 1;
+                singles[i].reset(seeds[i] + 1000 * reset_count[i]).unwrap();
+                (0.0, false, false)
+            } else {
+                let o = singles[i].step([a[2 * i], a[2 * i + 1]]).unwrap();
+                (o.reward, o.terminated, o.truncated)
+            };
+            done[i] = term || trunc;
+            let mut obs = [0f32; OBS_MAX];
+            singles[i].observe(&mut obs);
+            row.push((obs, r, term, trunc, singles[i].info_values(), singles[i].terms().values()));
+        }
+        reference.push(row);
+    }
+    assert!(reset_count.iter().any(|&c| c > 0), "the run must exercise autoreset");
+
+    for threads in [1, 2, 3] {
+        let mut batch = Batch::new(&cfgs, &seeds, threads).unwrap();
+        let mut buf = BatchBuffers::for_batch(&batch);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut done = vec![false; n];
+        let mut reset_count = vec![0u64; n];
+        for (k, row) in reference.iter().enumerate() {
+            let a = actions(&mut rng, n);
+            let mut reset_seeds = vec![0u64; n];
+            for i in 0..n {
+                if done[i] {
+                    reset_count[i] += 1;
+                    reset_seeds[i] = seeds[i] + 1000 * reset_count[i];
+                }
+            }
+            batch.step_or_reset(&a, &done, &reset_seeds, buf.out()).unwrap();
+            let d = batch.obs_len();
+            for (i, (obs, r, term, trunc, info, terms)) in row.iter().enumerate() {
+                assert_eq!(&buf.obs[i * d..(i + 1) * d], &obs[..d], "obs, env {i}, step {k}, {threads} threads");
+                assert_eq!(buf.rewards[i].to_bits(), r.to_bits());
+                assert_eq!((buf.terminated[i], buf.truncated[i]), (*term, *trunc));
+                assert_eq!(bits(&buf.info[i * INFO_LEN..(i + 1) * INFO_LEN]), bits(info));
+                assert_eq!(bits(&buf.terms[i * TERMS_LEN..(i + 1) * TERMS_LEN]), bits(terms));
+                done[i] = *term || *trunc;
+            }
+        }
+    }
+}
+
+#[test]
+fn every_observation_mode_batches() {
+    for mode in [ObservationMode::Estimated, ObservationMode::Measured, ObservationMode::Full] {
+        let cfg = Config { observation: mode, ..Default::default() };
+        let mut b = Batch::uniform(&cfg, &[1, 2], 0).unwrap();
+        let mut buf = BatchBuffers::for_batch(&b);
+        assert_eq!(buf.obs.len(), 2 * mode.len());
+        b.reset(&[1, 2], buf.out()).unwrap();
+        b.step_or_reset(&[0.1, 0.0, -0.1, 0.0], &[false, false], &[0, 0], buf.out()).unwrap();
+        assert!(buf.obs.iter().all(|o| o.is_finite()));
+    }
+    let mixed = [Config::default(), Config { observation: ObservationMode::Full, ..Default::default() }];
+    let e = Batch::new(&mixed, &[0, 1], 0).unwrap_err().to_string();
+    assert!(e.contains("configs[1].observation"), "{e}");
+}
