@@ -163,8 +163,7 @@ impl Batch {
     /// Resets every env with its seed and writes the first observations and diagnostics.
     pub fn reset(&mut self, seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
         let mask = vec![true; self.len()];
-        let actions = vec![0.0; 2 * self.len()];
-        self.step_or_reset(&actions, &mask, seeds, out)
+        self.run(None, &mask, seeds, out)
     }
 
     /// Steps every env with its row of `actions` (`n * 2`, normalized), except that envs with
@@ -173,23 +172,40 @@ impl Batch {
     /// so an error leaves every env as it was.
     pub fn step_or_reset(&mut self, actions: &[f64], reset: &[bool], seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
         let n = self.len();
-        for (field, got, expected) in [("actions", actions.len(), 2 * n), ("reset", reset.len(), n), ("seeds", seeds.len(), n)] {
-            if got != expected {
-                return Err(Error::Shape { field: field.into(), got, expected });
+        if actions.len() != 2 * n {
+            return Err(Error::Shape { field: "actions".into(), got: actions.len(), expected: 2 * n });
+        }
+        self.run(Some(actions), reset, seeds, out)
+    }
+
+    /// Resets the envs flagged in `mask` with their `seeds` entry and leaves the others as they
+    /// are; every row is written (reward 0, flags false), e.g. for reset-on-done wrappers.
+    pub fn reset_where(&mut self, mask: &[bool], seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
+        self.run(None, mask, seeds, out)
+    }
+
+    /// Resets where `reset` is set; elsewhere steps with `actions`, or only observes without.
+    fn run(&mut self, actions: Option<&[f64]>, reset: &[bool], seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
+        let n = self.len();
+        for (field, got) in [("reset", reset.len()), ("seeds", seeds.len())] {
+            if got != n {
+                return Err(Error::Shape { field: field.into(), got, expected: n });
             }
         }
         self.check_out(&out)?;
-        for (i, (task, a)) in self.tasks.iter().zip(actions.chunks_exact(2)).enumerate() {
-            if reset[i] {
-                continue;
-            }
-            for (j, name) in ["torque", "steering"].into_iter().enumerate() {
-                if !a[j].is_finite() {
-                    return Err(Error::NonFiniteAction { field: format!("actions[{i}, {j}] ({name})"), value: a[j] });
+        if let Some(actions) = actions {
+            for (i, (task, a)) in self.tasks.iter().zip(actions.chunks_exact(2)).enumerate() {
+                if reset[i] {
+                    continue;
                 }
-            }
-            if task.done() {
-                return Err(Error::State(format!("env {i} has ended its episode; reset it before stepping")));
+                for (j, name) in ["torque", "steering"].into_iter().enumerate() {
+                    if !a[j].is_finite() {
+                        return Err(Error::NonFiniteAction { field: format!("actions[{i}, {j}] ({name})"), value: a[j] });
+                    }
+                }
+                if task.done() {
+                    return Err(Error::State(format!("env {i} has ended its episode; reset it before stepping")));
+                }
             }
         }
         let obs_len = self.obs_len;
@@ -198,19 +214,18 @@ impl Batch {
         let mut work = move || {
             tasks
                 .par_iter_mut()
-                .zip(actions.par_chunks_exact(2))
+                .enumerate()
                 .zip(obs.par_chunks_exact_mut(obs_len))
                 .zip(info.par_chunks_exact_mut(INFO_LEN))
                 .zip(terms.par_chunks_exact_mut(TERMS_LEN))
                 .zip(rewards.par_iter_mut().zip(terminated.par_iter_mut()).zip(truncated.par_iter_mut()))
-                .zip(reset.par_iter().zip(seeds.par_iter()))
                 .with_min_len(MIN_CHUNK)
-                .try_for_each(|((((((task, a), o), inf), te), ((r, term), trunc)), (&rs, &seed))| -> Result<()> {
-                    if rs {
-                        task.reset(seed)?;
-                        (*r, *term, *trunc) = (0.0, false, false);
-                    } else {
-                        let step = task.step([a[0], a[1]])?;
+                .try_for_each(|(((((i, task), o), inf), te), ((r, term), trunc))| -> Result<()> {
+                    (*r, *term, *trunc) = (0.0, false, false);
+                    if reset[i] {
+                        task.reset(seeds[i])?;
+                    } else if let Some(a) = actions {
+                        let step = task.step([a[2 * i], a[2 * i + 1]])?;
                         (*r, *term, *trunc) = (step.reward, step.terminated, step.truncated);
                     }
                     task.observe(o);
@@ -241,6 +256,20 @@ mod tests {
         let e = b.step_or_reset(&[0.0; 4], &[false; 2], &[0; 2], buf.out()).unwrap_err();
         assert!(e.to_string().starts_with("obs has length"));
         assert!(Batch::uniform(&Config::default(), &[], 0).is_err());
+    }
+
+    #[test]
+    fn reset_where_restarts_only_the_flagged_envs() {
+        let mut b = Batch::uniform(&Config::default(), &[1, 2], 0).unwrap();
+        let mut buf = BatchBuffers::for_batch(&b);
+        for _ in 0..10 {
+            b.step_or_reset(&[0.1, 0.0, 0.1, 0.0], &[false; 2], &[0; 2], buf.out()).unwrap();
+        }
+        let kept = b.tasks()[1].state();
+        b.reset_where(&[true, false], &[5, 0], buf.out()).unwrap();
+        assert_eq!(b.tasks()[0].sim().time(), 0.0);
+        assert_eq!(b.tasks()[1].state(), kept);
+        assert_eq!(buf.info[INFO_LEN], 0.1, "row 1 still shows env 1 at t = 0.1 s");
     }
 
     #[test]

@@ -149,6 +149,30 @@ pub struct ControllerTrace {
     pub accel_cmd: f64,
 }
 
+/// What the controller carries from one control step to the next.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ControllerState {
+    /// Commanded `S_long'` [m/s].
+    pub z_long: f64,
+    /// Commanded `S_lat'` [m/s^2].
+    pub z_lat: f64,
+    /// Integral of `sigma` [m s].
+    pub integral: f64,
+    /// Steering angle held while the lateral loop is inactive [rad].
+    pub steering: f64,
+}
+
+impl ControllerState {
+    /// As an array `[z_long, z_lat, integral, steering]`.
+    pub fn to_array(self) -> [f64; 4] {
+        [self.z_long, self.z_lat, self.integral, self.steering]
+    }
+    /// From an array `[z_long, z_lat, integral, steering]`.
+    pub fn from_array(a: [f64; 4]) -> Self {
+        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3] }
+    }
+}
+
 /// The controller's state across control steps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SlidingModeController {
@@ -156,10 +180,7 @@ pub struct SlidingModeController {
     spacing: SpacingPolicy,
     vehicle: VehicleParams,
     dt: f64,
-    z_long: f64,
-    z_lat: f64,
-    integral: f64,
-    steering: f64,
+    st: ControllerState,
     trace: ControllerTrace,
 }
 
@@ -188,13 +209,23 @@ impl SlidingModeController {
         spacing.validate("spacing")?;
         vehicle.validate("vehicle")?;
         check("timing", "control_dt", dt, Interval::open_closed(0.0, 1.0))?;
-        Ok(Self { params, spacing, vehicle, dt, z_long: 0.0, z_lat: 0.0, integral: 0.0, steering: 0.0, trace: ControllerTrace::default() })
+        Ok(Self { params, spacing, vehicle, dt, st: ControllerState::default(), trace: ControllerTrace::default() })
     }
 
     /// Forgets the episode: twisting states, integral and held steering back to zero.
     pub fn reset(&mut self) {
-        (self.z_long, self.z_lat, self.integral, self.steering) = (0.0, 0.0, 0.0, 0.0);
+        self.st = ControllerState::default();
         self.trace = ControllerTrace::default();
+    }
+
+    /// The state carried between steps.
+    pub fn state(&self) -> ControllerState {
+        self.st
+    }
+
+    /// Replaces the state carried between steps.
+    pub fn set_state(&mut self, st: ControllerState) {
+        self.st = st;
     }
 
     /// The parameters.
@@ -234,9 +265,9 @@ impl SlidingModeController {
 
         // Longitudinal: S' = dxr' + h vxs' = z, so the commanded acceleration is (z - dxr')/h.
         let s_long = m.dxr + self.spacing.standstill_gap + h * m.vxs;
-        self.z_long = twist(self.z_long, s_long, p.long_gain_min, p.long_gain_max, self.dt);
-        let accel = ((self.z_long - d.dxr) / h).clamp(p.accel_min, p.accel_max);
-        self.z_long = d.dxr + h * accel;
+        self.st.z_long = twist(self.st.z_long, s_long, p.long_gain_min, p.long_gain_max, self.dt);
+        let accel = ((self.st.z_long - d.dxr) / h).clamp(p.accel_min, p.accel_max);
+        self.st.z_long = d.dxr + h * accel;
         let torque = ((accel - c.f0) / c.g0).clamp(veh.torque_min, veh.torque_max);
 
         // Lateral: S_lat' = G_lat + b1 Tc + (c1 - lambda g2) delta = z.
@@ -244,9 +275,9 @@ impl SlidingModeController {
         let sigma_dot = d.dyr + p.lambda * d.psi_r;
         let active = m.vxs >= p.lateral_min_speed.max(veh.low_speed);
         if active && sigma.abs() < p.integral_zone {
-            self.integral += sigma * self.dt;
+            self.st.integral += sigma * self.dt;
         }
-        let s_lat = sigma_dot + p.k1 * sigma + p.k2 * self.integral;
+        let s_lat = sigma_dot + p.k1 * sigma + p.k2 * self.st.integral;
         let rel = Relative { dxr: m.dxr, dyr: m.dyr, psi_r: m.psi_r };
         let motion = PairMotion { vxl: m.vxl, rl, vxs: m.vxs, vys: m.vys, rs: m.rs, ..Default::default() };
         let so = second_order(&rel, &d, &motion, &c, &veh);
@@ -254,13 +285,13 @@ impl SlidingModeController {
         let b_lat = so.c1 + p.lambda * so.cp;
         let steer_max = p.steering_max.min(veh.steering_max);
         if active && b_lat.abs() > 1e-6 {
-            self.z_lat = twist(self.z_lat, s_lat, p.lat_gain_min, p.lat_gain_max, self.dt);
-            self.steering = ((self.z_lat - g_lat) / b_lat).clamp(-steer_max, steer_max);
+            self.st.z_lat = twist(self.st.z_lat, s_lat, p.lat_gain_min, p.lat_gain_max, self.dt);
+            self.st.steering = ((self.st.z_lat - g_lat) / b_lat).clamp(-steer_max, steer_max);
         }
-        self.z_lat = g_lat + b_lat * self.steering;
+        self.st.z_lat = g_lat + b_lat * self.st.steering;
 
-        self.trace = ControllerTrace { s_long, s_lat, z_long: self.z_long, z_lat: self.z_lat, sigma, accel_cmd: accel };
-        Command { torque, steering: self.steering }
+        self.trace = ControllerTrace { s_long, s_lat, z_long: self.st.z_long, z_lat: self.st.z_lat, sigma, accel_cmd: accel };
+        Command { torque, steering: self.st.steering }
     }
 }
 

@@ -345,21 +345,16 @@ impl HeadingProfile {
 }
 
 /// Peak heading `A` of a lane change whose sideways offset per unit length is `ratio`:
-/// solves `integral_0^1 sin(A C(x)) dx = ratio` (C the cycloidal step) by Newton's method,
-/// the integrals by composite Simpson (C is smooth, so 256 panels are exact to ~1e-12).
+/// solves `integral_0^1 sin(A C(x)) dx = ratio` (C the cycloidal step) by Newton's method.
+/// The integrand is analytic, so 20-point Gauss-Legendre is exact to rounding.
 fn lane_change_amplitude(ratio: f64) -> f64 {
-    const N: usize = 256;
-    let cyc = |x: f64| x - (TAU * x).sin() / TAU;
-    let simpson = |f: &dyn Fn(f64) -> f64| {
-        let h = 1.0 / N as f64;
-        let inner: f64 = (1..N).map(|k| f(k as f64 * h) * if k % 2 == 1 { 4.0 } else { 2.0 }).sum();
-        (f(0.0) + inner + f(1.0)) * h / 3.0
-    };
+    let (_, weights, cyc) = gauss_legendre_20();
+    let integral = |f: &dyn Fn(f64) -> f64| -> f64 { weights.iter().zip(cyc).map(|(w, &c)| w * f(c)).sum() };
     let mut a = 2.0 * ratio; // small-angle guess: integral of C over [0, 1] is 1/2
     // Quadratic convergence from that guess: a handful of iterations reach rounding level.
     for _ in 0..20 {
-        let g = simpson(&|x| (a * cyc(x)).sin()) - ratio;
-        let dg = simpson(&|x| cyc(x) * (a * cyc(x)).cos());
+        let g = integral(&|c| (a * c).sin()) - ratio;
+        let dg = integral(&|c| c * (a * c).cos());
         let step = g / dg;
         a -= step;
         if step.abs() <= 1e-14 * a.abs() {
@@ -367,6 +362,38 @@ fn lane_change_amplitude(ratio: f64) -> f64 {
         }
     }
     a
+}
+
+/// Nodes and weights of 20-point Gauss-Legendre on [0, 1], and the cycloidal step at the
+/// nodes; computed once (Newton on the Legendre polynomial).
+fn gauss_legendre_20() -> &'static ([f64; 20], [f64; 20], [f64; 20]) {
+    static TABLE: std::sync::OnceLock<([f64; 20], [f64; 20], [f64; 20])> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        const N: usize = 20;
+        let (mut x, mut w, mut c) = ([0.0; N], [0.0; N], [0.0; N]);
+        for i in 0..N {
+            // Initial guess of the i-th root of P_N on [-1, 1], then Newton.
+            let mut z = (std::f64::consts::PI * (i as f64 + 0.75) / (N as f64 + 0.5)).cos();
+            let mut dp = 0.0;
+            for _ in 0..100 {
+                let (mut p0, mut p1) = (1.0, z);
+                for k in 2..=N {
+                    let kf = k as f64;
+                    (p0, p1) = (p1, ((2.0 * kf - 1.0) * z * p1 - (kf - 1.0) * p0) / kf);
+                }
+                dp = N as f64 * (z * p1 - p0) / (z * z - 1.0);
+                let dz = p1 / dp;
+                z -= dz;
+                if dz.abs() < 1e-16 {
+                    break;
+                }
+            }
+            x[i] = 0.5 * (1.0 - z);
+            w[i] = 1.0 / ((1.0 - z * z) * dp * dp);
+            c[i] = x[i] - (TAU * x[i]).sin() / TAU;
+        }
+        (x, w, c)
+    })
 }
 
 /// A scripted leader: speed over time and heading over distance, from an initial pose.
@@ -550,6 +577,16 @@ mod tests {
         let b = HeadingStep { start: 40.0, ..a };
         let msg = HeadingProfile::new(vec![a, b]).unwrap_err().to_string();
         assert!(msg.contains("steps[1].start") && msg.contains("overlap"), "{msg}");
+    }
+
+    #[test]
+    fn gauss_legendre_integrates_polynomials_exactly() {
+        let (x, w, _) = gauss_legendre_20();
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+        for p in [1, 5, 17, 39] {
+            let integral: f64 = x.iter().zip(w).map(|(x, w)| w * x.powi(p)).sum();
+            assert!((integral - 1.0 / (p as f64 + 1.0)).abs() < 1e-14, "x^{p}");
+        }
     }
 
     #[test]

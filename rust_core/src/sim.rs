@@ -36,7 +36,7 @@ pub struct Truth {
     /// Follower's lateral acceleration `vy' + vx r` [m/s^2].
     pub lateral_accel: f64,
     /// The follower's front point S across the road, from the right lane's centre [m]
-    /// (the leader's lane position plus `dyr`).
+    /// (the leader's position across the road plus `dyr`).
     pub road_lateral: f64,
 }
 

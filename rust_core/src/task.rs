@@ -183,7 +183,7 @@ pub fn command_to_action(c: Command, v: &VehicleParams) -> [f64; 2] {
 
 /// Names of the per-step diagnostics, in the order of [`Task::info_values`]. SI units,
 /// angles in rad; `*_true` are the plant's exact values, `*_est` the observers'.
-pub const INFO_FIELDS: [&str; 40] = [
+pub const INFO_FIELDS: [&str; 42] = [
     "t",
     "gap",
     "desired_gap",
@@ -201,6 +201,8 @@ pub const INFO_FIELDS: [&str; 40] = [
     "lateral_offset",
     "relative_heading",
     "road_lateral",
+    "road_lateral_leader",
+    "road_heading",
     "x_leader",
     "y_leader",
     "heading_leader",
@@ -512,6 +514,8 @@ impl Task {
             t.rel.dyr,
             t.rel.psi_r,
             t.road_lateral,
+            t.road_lateral - t.rel.dyr,
+            t.leader_kin.psi - t.leader_kin.psi_lane,
             t.leader.x,
             t.leader.y,
             t.leader_kin.psi,
@@ -552,6 +556,36 @@ impl Task {
     }
 }
 
+/// Reads a controller's input back from an `"estimated"` observation (the inverse of
+/// [`Task::observe`] in that mode, up to float32 rounding): what a policy acting on the
+/// observation alone knows. The follower's heading `psi_s` is not observed and is 0.
+pub fn decode_estimated(obs: &[f32], cfg: &Config) -> Result<ControllerInput> {
+    if cfg.observation != ObservationMode::Estimated {
+        return Err(crate::error::inconsistent("", "observation", "the reference controller acts on the \"estimated\" observation"));
+    }
+    if obs.len() != OBS_MAX {
+        return Err(Error::Shape { field: "observation".into(), got: obs.len(), expected: OBS_MAX });
+    }
+    let feats = COMMON.iter().chain(&ESTIMATED_EXTRA);
+    let mut v = [0.0f64; OBS_MAX];
+    for ((x, &o), f) in v.iter_mut().zip(obs).zip(feats) {
+        if !o.is_finite() {
+            return Err(Error::NonFiniteAction { field: format!("observation[{}] ({})", f.name, f.name), value: o as f64 });
+        }
+        *x = o as f64 * f.scale;
+    }
+    let meas = Measurement { vxl: v[4], vxs: v[5], psi_s: 0.0, rs: v[7], vys: v[6], dxr: -v[0], dyr: v[2], psi_r: v[3] };
+    let est = Estimates {
+        dxr_dot: -v[10],
+        dyr_dot: v[11],
+        psi_r_dot: v[12],
+        yaw_rate_leader: v[13],
+        heading_leader: v[3],
+        converged: [v[14] > 0.5, v[15] > 0.5, v[16] > 0.5],
+    };
+    Ok(ControllerInput { meas, est })
+}
+
 /// The measured signals' true values (for the privileged observation).
 fn truth_measurement(t: &Truth) -> Measurement {
     let f = &t.follower;
@@ -573,6 +607,29 @@ mod tests {
             let back = command_to_action(action_to_command(a, &v), &v);
             assert!((back[0] - a[0]).abs() < 1e-15 && (back[1] - a[1]).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn estimated_observation_decodes_to_the_controller_input() {
+        let cfg = Config { scenario: crate::scenario::ScenarioName::StopAndGo, ..Default::default() };
+        let mut task = Task::new(&cfg, 0).unwrap();
+        for _ in 0..300 {
+            task.step([0.05, -0.02]).unwrap();
+        }
+        let mut obs = [0f32; OBS_MAX];
+        task.observe(&mut obs);
+        let back = decode_estimated(&obs, &cfg).unwrap();
+        let want = task.input();
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * (1.0 + b.abs());
+        let (m, w) = (back.meas, want.meas);
+        assert!(close(m.vxl, w.vxl) && close(m.vxs, w.vxs) && close(m.rs, w.rs) && close(m.vys, w.vys));
+        assert!(close(m.dxr, w.dxr) && close(m.dyr, w.dyr) && close(m.psi_r, w.psi_r));
+        let (e, w) = (back.est, want.est);
+        assert!(close(e.dxr_dot, w.dxr_dot) && close(e.dyr_dot, w.dyr_dot) && close(e.psi_r_dot, w.psi_r_dot));
+        assert!(close(e.yaw_rate_leader, w.yaw_rate_leader) && e.converged == w.converged);
+        let measured = Config { observation: ObservationMode::Measured, ..cfg };
+        assert!(decode_estimated(&obs, &measured).unwrap_err().to_string().contains("estimated"));
+        assert!(decode_estimated(&obs[..5], &cfg).is_err());
     }
 
     #[test]
