@@ -1,0 +1,56 @@
+"""carfollow: Gymnasium car-following environments on a Rust core.
+
+Importing the package registers ``carfollow/LaneChange-v0``, ``carfollow/StopAndGo-v0`` and
+``carfollow/Random-v0``.
+"""
+
+from carfollow._core import (
+    INFO_FIELDS,
+    REWARD_TERMS,
+    SCENARIOS,
+    TERMINATION_REASONS,
+    __version__,
+    default_config,
+    features,
+    validate_config,
+)
+from carfollow.env import CarFollowEnv, make
+from carfollow.errors import ActionError, CarfollowError, ConfigError, ShapeError, StateError
+from carfollow.policies import SlidingModePolicy
+from carfollow.registration import ENV_IDS, register_envs
+from carfollow.vector import CarFollowVectorEnv
+
+register_envs()
+
+
+def __getattr__(name: str) -> object:
+    # stable-baselines3 (the "rl" extra) is imported only when its vector env is asked for.
+    if name == "CarFollowSB3VecEnv":
+        from carfollow.sb3 import CarFollowSB3VecEnv
+
+        return CarFollowSB3VecEnv
+    raise AttributeError(f"module 'carfollow' has no attribute {name!r}")
+
+
+__all__ = [
+    "ENV_IDS",
+    "INFO_FIELDS",
+    "REWARD_TERMS",
+    "SCENARIOS",
+    "TERMINATION_REASONS",
+    "ActionError",
+    "CarFollowEnv",
+    "CarFollowSB3VecEnv",
+    "CarFollowVectorEnv",
+    "CarfollowError",
+    "ConfigError",
+    "ShapeError",
+    "SlidingModePolicy",
+    "StateError",
+    "__version__",
+    "default_config",
+    "features",
+    "make",
+    "register_envs",
+    "validate_config",
+]

@@ -1,0 +1,92 @@
+"""Type stubs of the Rust extension module ``carfollow._core`` (checked by ``mypy.stubtest``)."""
+
+from typing import Any, final
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "INFO_FIELDS",
+    "OBS_BOUND",
+    "REWARD_TERMS",
+    "SCENARIOS",
+    "TERMINATION_REASONS",
+    "CoreBatch",
+    "CoreEnv",
+    "ReferenceController",
+    "default_config",
+    "features",
+    "paper_check",
+    "validate_config",
+    "__version__",
+]
+
+INFO_FIELDS: list[str]
+REWARD_TERMS: list[str]
+TERMINATION_REASONS: list[str]
+SCENARIOS: list[str]
+OBS_BOUND: float
+__version__: str
+
+_BatchResult = tuple[
+    npt.NDArray[np.float32],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.float64],
+]
+
+@final
+class CoreEnv:
+    def __new__(cls, config: dict[str, Any] | None = None, seed: int = 0) -> CoreEnv: ...
+    def reset(self, seed: int) -> tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
+    def step(
+        self, torque: float, steering: float
+    ) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]: ...
+    def observation(self) -> npt.NDArray[np.float32]: ...
+    def info(self) -> dict[str, Any]: ...
+    def info_row(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def config(self) -> dict[str, Any]: ...
+    @property
+    def scenario(self) -> dict[str, Any]: ...
+    @property
+    def done(self) -> bool: ...
+    def get_state(self) -> dict[str, Any]: ...
+    def set_state(self, state: dict[str, Any]) -> None: ...
+
+@final
+class CoreBatch:
+    def __new__(cls, config: dict[str, Any] | None, seeds: list[int], threads: int = 0) -> CoreBatch: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def obs_len(self) -> int: ...
+    def reset(self, seeds: list[int]) -> _BatchResult: ...
+    def step(
+        self,
+        actions: npt.NDArray[np.float64],
+        reset: npt.NDArray[np.bool_],
+        seeds: npt.NDArray[np.uint64],
+    ) -> _BatchResult: ...
+    def reset_where(self, mask: npt.NDArray[np.bool_], seeds: npt.NDArray[np.uint64]) -> _BatchResult: ...
+    def get_state(self, i: int) -> dict[str, Any]: ...
+    def set_state(self, i: int, state: dict[str, Any]) -> None: ...
+    @property
+    def config(self) -> dict[str, Any]: ...
+
+@final
+class ReferenceController:
+    def __new__(cls, config: dict[str, Any] | None = None) -> ReferenceController: ...
+    def act(
+        self,
+        obs: npt.NDArray[np.float32],
+        state: npt.NDArray[np.float64],
+        episode_start: npt.NDArray[np.bool_],
+    ) -> npt.NDArray[np.float32]: ...
+
+def features(mode: str) -> list[tuple[str, str, float, str]]: ...
+def default_config() -> dict[str, Any]: ...
+def validate_config(config: dict[str, Any] | None = None) -> dict[str, Any]: ...
+def paper_check(scenario: str, rows: npt.NDArray[np.float64]) -> list[dict[str, Any]]: ...

@@ -1,0 +1,121 @@
+"""The native batch as a stable-baselines3 ``VecEnv``, so SB3 trains on the fast path."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from carfollow import _core
+from carfollow.env import episode_steps
+from carfollow.errors import ConfigError
+from carfollow.vector import REASONS, TERMINATION_CODE, Batch
+
+__all__ = ["CarFollowSB3VecEnv"]
+
+
+class CarFollowSB3VecEnv(VecEnv):
+    """The native batch as a stable-baselines3 ``VecEnv``: an env that ends is reset at once;
+    its last observation is in ``infos[i]["terminal_observation"]`` and
+    ``infos[i]["TimeLimit.truncated"]`` tells truncation from termination. Gives the numbers of
+    ``DummyVecEnv`` over single envs seeded alike (``seed(s)`` seeds env ``i`` with ``s + i``).
+
+    ``info_keywords`` names diagnostics (``carfollow.INFO_FIELDS``) to copy into every env's
+    info dict at every step; by default only ended envs get entries, which keeps large batches
+    fast.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: str = "lane_change",
+        observation: str = "estimated",
+        max_episode_steps: int | None = None,
+        threads: int = 0,
+        info_keywords: Sequence[str] = (),
+        **sections: Any,
+    ) -> None:
+        self._b = Batch(num_envs, scenario, observation, threads, max_episode_steps, sections)
+        unknown = [k for k in info_keywords if k not in _core.INFO_FIELDS]
+        if unknown:
+            raise ConfigError(f"unknown info_keywords {unknown}; allowed: carfollow.INFO_FIELDS")
+        self._info_cols = [(k, _core.INFO_FIELDS.index(k)) for k in info_keywords]
+        self.config = self._b.config
+        self.render_mode = None
+        super().__init__(self._b.n, self._b.single_observation_space, self._b.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    @classmethod
+    def from_id(cls, env_id: str, num_envs: int, **kwargs: Any) -> CarFollowSB3VecEnv:
+        """The SB3 vector env for a registered id, with its scenario and episode length."""
+        spec = gym.spec(env_id)
+        kw = {**spec.kwargs, **kwargs}
+        kw.setdefault("max_episode_steps", spec.max_episode_steps)
+        return cls(num_envs, **kw)
+
+    def reset(self) -> np.ndarray:
+        obs, _, _ = self._b.reset(self._seeds)
+        self._reset_seeds()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = self._b.actions(actions)
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        if self._actions is None:
+            raise gym.error.ResetNeeded("step_async() before step_wait()")
+        n = self.num_envs
+        none = np.zeros(n, bool)
+        obs, rewards, terminated, truncated, info, _ = self._b.core.step(self._actions, none, np.zeros(n, np.uint64))
+        truncated = self._b.time_limit(truncated, none)
+        dones = terminated | truncated
+        infos: list[dict[str, Any]] = [{k: float(info[i, j]) for k, j in self._info_cols} for i in range(n)]
+        if dones.any():
+            ended = np.flatnonzero(dones)
+            for i in ended:
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                infos[i]["termination_reason"] = REASONS[int(info[i, TERMINATION_CODE])]
+            fresh = self._b.core.reset_where(dones, self._b.episode_seeds(dones))[0]
+            obs[ended] = fresh[ended]
+            self._b.steps[ended] = 0
+        return obs, rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        pass
+
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        value = getattr(self, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        raise AttributeError(f"cannot set {attr_name!r} on the envs of a native batch")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        methods: dict[str, Callable[..., Any]] = {
+            "get_state": self._b.get_state,
+            "set_state": self._b.set_state,
+        }
+        if method_name not in methods:
+            raise AttributeError(f"env_method supports {sorted(methods)}, not {method_name!r}")
+        return [methods[method_name](i, *method_args, **method_kwargs) for i in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+    def episode_steps(self) -> int:
+        """Control steps in a full episode of the configured scenario."""
+        return episode_steps(self._b.core.get_state(0)["sim"]["scenario"]["duration"], self.config)

@@ -1,0 +1,200 @@
+"""Native vector environments over the Rust batch: one for Gymnasium (next-step autoreset) and
+one for stable-baselines3 (reset on done). Both give the numbers of N single envs seeded alike."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from carfollow import _core
+from carfollow.env import SECTIONS, config_dict, episode_seed
+from carfollow.errors import ConfigError, ShapeError
+
+__all__ = ["Batch", "CarFollowVectorEnv", "REASONS", "TERMINATION_CODE", "info_dict"]
+
+REASONS = np.asarray([None, *_core.TERMINATION_REASONS], dtype=np.object_)
+TERMINATION_CODE = _core.INFO_FIELDS.index("termination_code")
+
+
+def _check_sections(sections: dict[str, Any]) -> None:
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        raise TypeError(f"unexpected keyword arguments {unknown}; configuration sections are {list(SECTIONS)}")
+
+
+def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
+    """Gymnasium's convention: an int seeds env i with ``seed + i``."""
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ShapeError(f"seed has {len(seeds)} entries, expected one per env ({n})")
+    return seeds
+
+
+class Batch:
+    """What both vector envs share: the core batch, per-env ``np_random`` streams (as a single
+    env's), step counters for ``max_episode_steps``, and the conversion of actions."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: str,
+        observation: str,
+        threads: int,
+        max_episode_steps: int | None,
+        sections: dict[str, Any],
+    ) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ConfigError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
+        if max_episode_steps is not None and (not isinstance(max_episode_steps, int) or max_episode_steps < 1):
+            raise ConfigError(f"max_episode_steps = {max_episode_steps!r}; allowed: None or an integer >= 1")
+        _check_sections(sections)
+        self.n = int(num_envs)
+        self.core = _core.CoreBatch(config_dict(scenario, observation, sections), [0] * self.n, threads)
+        self.config: dict[str, Any] = self.core.config
+        self.features = _core.features(self.config["observation"])
+        self.single_observation_space = spaces.Box(-_core.OBS_BOUND, _core.OBS_BOUND, (len(self.features),), np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.max_episode_steps = max_episode_steps
+        self.rngs: list[np.random.Generator | None] = [None] * self.n
+        self.steps = np.zeros(self.n, np.int64)
+
+    def episode_seeds(self, which: np.ndarray) -> np.ndarray:
+        """Next episode seeds (from each env's ``np_random``) for the envs in ``which``."""
+        seeds = np.zeros(self.n, np.uint64)
+        for i in np.flatnonzero(which):
+            rng = self.rngs[i]
+            if rng is None:
+                rng = self.rngs[i] = seeding.np_random(None)[0]
+            seeds[i] = episode_seed(rng)
+        return seeds
+
+    def reset(self, seed: int | Sequence[int | None] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        for i, s in enumerate(_seed_list(seed, self.n)):
+            if s is not None or self.rngs[i] is None:
+                self.rngs[i] = seeding.np_random(s)[0]
+        obs, _, _, _, info, terms = self.core.reset(self.episode_seeds(np.ones(self.n, bool)).tolist())
+        self.steps[:] = 0
+        return obs, info, terms
+
+    def actions(self, actions: Any) -> np.ndarray:
+        a = np.asarray(actions)
+        if a.dtype.kind not in "fiu":
+            raise TypeError(f"actions must be real numbers, got dtype {a.dtype}")
+        if a.shape != (self.n, 2):
+            raise ShapeError(f"actions have shape {a.shape}, expected ({self.n}, 2)")
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    def time_limit(self, truncated: np.ndarray, reset: np.ndarray) -> np.ndarray:
+        """Counts the step and truncates at ``max_episode_steps`` (as ``TimeLimit`` does)."""
+        self.steps += 1
+        self.steps[reset] = 0
+        if self.max_episode_steps is None:
+            return truncated
+        return truncated | (self.steps >= self.max_episode_steps)
+
+    def get_state(self, i: int) -> dict[str, Any]:
+        rng = self.rngs[i]
+        return {
+            "core": self.core.get_state(i),
+            "np_random": None if rng is None else rng.bit_generator.state,
+            "steps": int(self.steps[i]),
+        }
+
+    def set_state(self, i: int, state: dict[str, Any]) -> None:
+        self.core.set_state(i, state["core"])
+        if state["np_random"] is not None:
+            rng = self.rngs[i] = seeding.np_random(0)[0]
+            rng.bit_generator.state = state["np_random"]
+        self.steps[i] = state["steps"]
+
+
+def info_dict(info: np.ndarray, terms: np.ndarray) -> dict[str, Any]:
+    """Gymnasium's vector info: one array per key, with an all-true ``_key`` mask."""
+    n = info.shape[0]
+    mask = np.ones(n, bool)
+    d: dict[str, Any] = {}
+    for j, name in enumerate(_core.INFO_FIELDS):
+        d[name] = info[:, j]
+        d["_" + name] = mask
+    d["reward_terms"] = {name: terms[:, j] for j, name in enumerate(_core.REWARD_TERMS)}
+    d["_reward_terms"] = mask
+    d["termination_reason"] = REASONS[info[:, TERMINATION_CODE].astype(np.intp)]
+    d["_termination_reason"] = mask
+    return d
+
+
+class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """``num_envs`` car-following envs stepped in parallel in Rust (GIL released), with
+    Gymnasium 1.x next-step autoreset: after an env ends, its next ``step`` resets it (its
+    action is ignored, reward 0, flags False).
+
+    Made by ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", **kwargs)``
+    with the keyword arguments of :class:`carfollow.CarFollowEnv`, plus ``threads`` (0: one per
+    core). ``reset(seed=s)`` seeds env ``i`` with ``s + i``: env ``i`` then gives exactly the
+    numbers of ``gym.make(id, **kwargs)`` reset with ``seed=s + i`` and fed the same actions.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str = "lane_change",
+        observation: str = "estimated",
+        render_mode: str | None = None,
+        max_episode_steps: int | None = None,
+        threads: int = 0,
+        **sections: Any,
+    ) -> None:
+        if render_mode is not None:
+            raise ConfigError(f"render_mode = {render_mode!r}; the native vector env does not render (allowed: None)")
+        self._b = Batch(num_envs, scenario, observation, threads, max_episode_steps, sections)
+        self.num_envs = self._b.n
+        self.config = self._b.config
+        self.features = self._b.features
+        self.single_observation_space = self._b.single_observation_space
+        self.single_action_space = self._b.single_action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.metadata = {**self.metadata, "render_fps": self.config["timing"]["control_hz"]}
+        self.render_mode = None
+        self._done: np.ndarray | None = None
+
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if options:
+            raise ConfigError(f"unknown reset options {sorted(options)}; the vector env takes none")
+        super().reset(seed=seed if isinstance(seed, (int, type(None))) else None)
+        obs, info, terms = self._b.reset(seed)
+        self._done = np.zeros(self.num_envs, bool)
+        return obs, info_dict(info, terms)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._done is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = self._b.actions(actions)
+        reset = self._done
+        obs, rewards, terminated, truncated, info, terms = self._b.core.step(a, reset, self._b.episode_seeds(reset))
+        truncated = self._b.time_limit(truncated, reset)
+        self._done = terminated | truncated
+        return obs, rewards, terminated, truncated, info_dict(info, terms)
+
+    def get_state(self, i: int) -> dict[str, Any]:
+        """The complete state of env ``i`` (see ``CarFollowEnv.get_state``)."""
+        return self._b.get_state(i)
+
+    def set_state(self, i: int, state: dict[str, Any]) -> None:
+        """Restores env ``i`` (its pending autoreset is not part of the state)."""
+        self._b.set_state(i, state)

@@ -1,0 +1,416 @@
+//! The `carfollow._core` extension module: a thin PyO3 shell over the core. Arguments are
+//! extracted first, numpy is touched only at the boundary, and the batch runs with the GIL
+//! released.
+
+mod errors;
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyString};
+use pythonize::{Depythonizer, pythonize};
+
+use self::errors::IntoPy;
+use crate::batch::{Batch, BatchOut, TERMS_LEN};
+use crate::config::{Config, deserialize};
+use crate::controller::{ControllerState, SlidingModeController};
+use crate::error::Error;
+use crate::paper::{Trace, check};
+use crate::reward::RewardTerms;
+use crate::scenario::ScenarioName;
+use crate::task::{self, INFO_FIELDS, INFO_LEN, OBS_BOUND, ObservationMode, Task, TaskState, TerminationReason};
+
+/// A configuration from an optional dict (missing keys take their defaults), validated.
+fn config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(Config::default()) };
+    let cfg: Config = deserialize(&mut Depythonizer::from_object(obj)).py()?;
+    cfg.validate().py()?;
+    Ok(cfg)
+}
+
+fn to_python<'py, T: serde::Serialize>(py: Python<'py>, v: &T) -> PyResult<Bound<'py, PyAny>> {
+    pythonize(py, v).map_err(|e| PyErr::new::<pyo3::exceptions::PyRuntimeError, _>(e.to_string()))
+}
+
+fn from_python<T: serde::de::DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
+    deserialize(&mut Depythonizer::from_object(obj))
+        .map_err(|e| match e {
+            Error::Parse { path, reason } => Error::Parse { path: format!("{what}.{path}"), reason },
+            e => e,
+        })
+        .py()
+}
+
+fn reason_name(r: Option<TerminationReason>) -> Option<&'static str> {
+    r.map(TerminationReason::name)
+}
+
+/// The diagnostics of one env as a dict: `INFO_FIELDS`, `reward_terms` (a dict) and
+/// `termination_reason` (a name or None).
+fn info_dict<'py>(py: Python<'py>, task: &Task) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, v) in INFO_FIELDS.iter().zip(task.info_values()) {
+        d.set_item(PyString::intern(py, k), v)?;
+    }
+    let terms = PyDict::new(py);
+    for (k, v) in RewardTerms::NAMES.iter().zip(task.terms().values()) {
+        terms.set_item(PyString::intern(py, k), v)?;
+    }
+    d.set_item(pyo3::intern!(py, "reward_terms"), terms)?;
+    d.set_item(pyo3::intern!(py, "termination_reason"), reason_name(task.reason()))?;
+    Ok(d)
+}
+
+/// One car-following environment (the Gymnasium env wraps it).
+#[pyclass(module = "carfollow._core")]
+struct CoreEnv {
+    task: Task,
+}
+
+#[pymethods]
+impl CoreEnv {
+    #[new]
+    #[pyo3(signature = (config = None, seed = 0))]
+    fn new(config: Option<&Bound<'_, PyAny>>, seed: u64) -> PyResult<Self> {
+        Ok(Self { task: Task::new(&config_from(config)?, seed).py()? })
+    }
+
+    /// Starts an episode; returns `(observation, info)`.
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        self.task.reset(seed).py()?;
+        Ok((self.observation(py), info_dict(py, &self.task)?))
+    }
+
+    /// One control step with a normalized action; returns
+    /// `(observation, reward, terminated, truncated, info)`.
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(&mut self, py: Python<'py>, torque: f64, steering: f64) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
+        let out = self.task.step([torque, steering]).py()?;
+        Ok((self.observation(py), out.reward, out.terminated, out.truncated, info_dict(py, &self.task)?))
+    }
+
+    /// The current observation.
+    fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        let mut obs = [0f32; task::OBS_MAX];
+        let n = self.task.config().observation.len();
+        self.task.observe(&mut obs[..n]);
+        PyArray1::from_slice(py, &obs[..n])
+    }
+
+    /// The current diagnostics.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        info_dict(py, &self.task)
+    }
+
+    /// The current diagnostics as a float64 array in `INFO_FIELDS` order.
+    fn info_row<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.task.info_values())
+    }
+
+    /// The effective configuration.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, self.task.config())
+    }
+
+    /// The episode's scenario (leader profiles and initial states).
+    #[getter]
+    fn scenario<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, self.task.sim().scenario())
+    }
+
+    /// Whether the episode has ended.
+    #[getter]
+    fn done(&self) -> bool {
+        self.task.done()
+    }
+
+    /// The complete state, as plain Python data.
+    fn get_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.task.state())
+    }
+
+    /// Restores a state from `get_state()` of an env with the same configuration.
+    fn set_state(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let st: TaskState = from_python(state, "state")?;
+        self.task.set_state(st).py()
+    }
+}
+
+/// Writes numpy outputs for `n` envs; returns them as Python arrays.
+struct Outputs<'py> {
+    obs: Bound<'py, PyArray2<f32>>,
+    rewards: Bound<'py, PyArray1<f64>>,
+    terminated: Bound<'py, PyArray1<bool>>,
+    truncated: Bound<'py, PyArray1<bool>>,
+    info: Bound<'py, PyArray2<f64>>,
+    terms: Bound<'py, PyArray2<f64>>,
+}
+
+impl<'py> Outputs<'py> {
+    fn new(py: Python<'py>, n: usize, obs_len: usize) -> Self {
+        // SAFETY: uninitialized, but `Batch::run` writes every element of every row before the
+        // arrays reach Python, and on an error they are dropped unseen.
+        unsafe {
+            Self {
+                obs: PyArray2::new(py, [n, obs_len], false),
+                rewards: PyArray1::new(py, n, false),
+                terminated: PyArray1::new(py, n, false),
+                truncated: PyArray1::new(py, n, false),
+                info: PyArray2::new(py, [n, INFO_LEN], false),
+                terms: PyArray2::new(py, [n, TERMS_LEN], false),
+            }
+        }
+    }
+
+    /// The arrays as the batch's output slices.
+    ///
+    /// # Safety
+    /// The arrays were just created here, are contiguous and are not shared with Python code
+    /// until this function's caller returns them.
+    unsafe fn out(&self) -> BatchOut<'_> {
+        unsafe {
+            BatchOut {
+                obs: self.obs.as_slice_mut().expect("fresh array is contiguous"),
+                rewards: self.rewards.as_slice_mut().expect("fresh array is contiguous"),
+                terminated: self.terminated.as_slice_mut().expect("fresh array is contiguous"),
+                truncated: self.truncated.as_slice_mut().expect("fresh array is contiguous"),
+                info: self.info.as_slice_mut().expect("fresh array is contiguous"),
+                terms: self.terms.as_slice_mut().expect("fresh array is contiguous"),
+            }
+        }
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn into_tuple(
+        self,
+    ) -> (
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+    ) {
+        (self.obs, self.rewards, self.terminated, self.truncated, self.info, self.terms)
+    }
+}
+
+type BatchResult<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+);
+
+fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(a: &'a numpy::PyReadonlyArray<'_, T, D>, name: &str) -> PyResult<&'a [T]> {
+    a.as_slice().map_err(|_| errors::to_py(Error::Shape { field: format!("{name} (not C-contiguous)"), got: 0, expected: 0 }))
+}
+
+/// Many independent environments stepped in parallel with the GIL released. Every call returns
+/// `(obs, rewards, terminated, truncated, info, reward_terms)` as fresh arrays.
+#[pyclass(module = "carfollow._core")]
+struct CoreBatch {
+    batch: Batch,
+}
+
+#[pymethods]
+impl CoreBatch {
+    #[new]
+    #[pyo3(signature = (config, seeds, threads = 0))]
+    fn new(config: Option<&Bound<'_, PyAny>>, seeds: Vec<u64>, threads: usize) -> PyResult<Self> {
+        let cfg = config_from(config)?;
+        Ok(Self { batch: Batch::uniform(&cfg, &seeds, threads).py()? })
+    }
+
+    /// Number of envs.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.batch.len()
+    }
+
+    /// Observation length.
+    #[getter]
+    fn obs_len(&self) -> usize {
+        self.batch.obs_len()
+    }
+
+    /// Resets every env with its seed.
+    fn reset<'py>(&mut self, py: Python<'py>, seeds: Vec<u64>) -> PyResult<BatchResult<'py>> {
+        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
+        {
+            // SAFETY: fresh arrays, not yet visible to Python.
+            let o = unsafe { out.out() };
+            let batch = &mut self.batch;
+            py.detach(move || batch.reset(&seeds, o)).py()?;
+        }
+        Ok(out.into_tuple())
+    }
+
+    /// Steps every env, except those flagged in `reset`, which restart with their `seeds` entry
+    /// instead (next-step autoreset). `actions` is `(n, 2)` float64, C-contiguous.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f64>,
+        reset: PyReadonlyArray1<'py, bool>,
+        seeds: PyReadonlyArray1<'py, u64>,
+    ) -> PyResult<BatchResult<'py>> {
+        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
+        let (a, r, s) = (contiguous(&actions, "actions")?, contiguous(&reset, "reset")?, contiguous(&seeds, "seeds")?);
+        {
+            // SAFETY: fresh arrays, not yet visible to Python.
+            let o = unsafe { out.out() };
+            let batch = &mut self.batch;
+            py.detach(move || batch.step_or_reset(a, r, s, o)).py()?;
+        }
+        Ok(out.into_tuple())
+    }
+
+    /// Resets only the envs flagged in `mask`; the other rows hold their current values.
+    fn reset_where<'py>(&mut self, py: Python<'py>, mask: PyReadonlyArray1<'py, bool>, seeds: PyReadonlyArray1<'py, u64>) -> PyResult<BatchResult<'py>> {
+        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
+        let (m, s) = (contiguous(&mask, "mask")?, contiguous(&seeds, "seeds")?);
+        {
+            // SAFETY: fresh arrays, not yet visible to Python.
+            let o = unsafe { out.out() };
+            let batch = &mut self.batch;
+            py.detach(move || batch.reset_where(m, s, o)).py()?;
+        }
+        Ok(out.into_tuple())
+    }
+
+    /// The complete state of env `i`.
+    fn get_state<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
+        let n = self.batch.len();
+        let task = self.batch.tasks().get(i).ok_or_else(|| errors::to_py(Error::State(format!("env index {i} out of range for {n} envs"))))?;
+        to_python(py, &task.state())
+    }
+
+    /// Restores env `i` from a state of an env with the same configuration.
+    fn set_state(&mut self, i: usize, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let st: TaskState = from_python(state, "state")?;
+        self.batch.task_mut(i).py()?.set_state(st).py()
+    }
+
+    /// The effective configuration.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, self.batch.tasks()[0].config())
+    }
+}
+
+/// The reference sliding-mode controller acting on batches of `"estimated"` observations.
+/// Stateless itself: the per-env controller state travels in an `(n, 4)` float64 array.
+#[pyclass(module = "carfollow._core")]
+struct ReferenceController {
+    cfg: Config,
+    template: SlidingModeController,
+}
+
+#[pymethods]
+impl ReferenceController {
+    #[new]
+    #[pyo3(signature = (config = None))]
+    fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let cfg = config_from(config)?;
+        if cfg.observation != ObservationMode::Estimated {
+            return Err(errors::to_py(crate::error::inconsistent(
+                "",
+                "observation",
+                format!("the reference controller acts on the \"estimated\" observation, not {:?}", cfg.observation),
+            )));
+        }
+        let template = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.vehicle, cfg.timing.control_dt()).py()?;
+        Ok(Self { cfg, template })
+    }
+
+    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32; updates `state`
+    /// `(n, 4)` in place, first zeroing the rows where `episode_start` is set.
+    fn act<'py>(
+        &self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+        state: &Bound<'py, PyArray2<f64>>,
+        episode_start: PyReadonlyArray1<'py, bool>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = obs.shape()[0];
+        let d = obs.shape()[1];
+        for (field, got, expected) in [("observation columns", d, task::OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], 4), ("episode_start", episode_start.len(), n)] {
+            if got != expected {
+                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
+            }
+        }
+        let o = contiguous(&obs, "obs")?;
+        let starts = contiguous(&episode_start, "episode_start")?;
+        let mut st = state.readwrite();
+        let st = st.as_slice_mut().map_err(|_| errors::to_py(Error::Shape { field: "state (not C-contiguous)".into(), got: 0, expected: 0 }))?;
+        let mut actions = vec![0f32; 2 * n];
+        for i in 0..n {
+            let input = task::decode_estimated(&o[i * d..(i + 1) * d], &self.cfg).py()?;
+            let mut ctl = self.template;
+            let row = &mut st[4 * i..4 * i + 4];
+            if !starts[i] {
+                ctl.set_state(ControllerState::from_array([row[0], row[1], row[2], row[3]]));
+            }
+            let a = task::command_to_action(ctl.step(&input), &self.cfg.vehicle);
+            row.copy_from_slice(&ctl.state().to_array());
+            actions[2 * i] = a[0] as f32;
+            actions[2 * i + 1] = a[1] as f32;
+        }
+        PyArray1::from_vec(py, actions).reshape([n, 2])
+    }
+}
+
+/// The observation features of `mode` as `(name, unit, scale, description)` tuples.
+#[pyfunction]
+fn features(mode: &Bound<'_, PyAny>) -> PyResult<Vec<(&'static str, &'static str, f64, &'static str)>> {
+    let mode: ObservationMode = from_python(mode, "observation")?;
+    Ok(mode.features().iter().map(|f| (f.name, f.unit, f.scale, f.description)).collect())
+}
+
+/// The default configuration as a dict.
+#[pyfunction]
+fn default_config(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    to_python(py, &Config::default())
+}
+
+/// Validates a configuration dict; returns the effective configuration.
+#[pyfunction]
+#[pyo3(signature = (config = None))]
+fn validate_config<'py>(py: Python<'py>, config: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyAny>> {
+    to_python(py, &config_from(config)?)
+}
+
+/// The paper's bounds for `scenario` measured on `rows` (`(T, len(INFO_FIELDS))` float64, one
+/// row per control step): a list of dicts with `name`, `bound`, `value`, `pass`.
+#[pyfunction]
+fn paper_check<'py>(py: Python<'py>, scenario: &str, rows: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyAny>> {
+    let name = ScenarioName::parse(scenario).py()?;
+    if rows.shape()[1] != INFO_LEN {
+        return Err(errors::to_py(Error::Shape { field: "rows columns".into(), got: rows.shape()[1], expected: INFO_LEN }));
+    }
+    let data = contiguous(&rows, "rows")?;
+    let trace = Trace { rows: data.chunks_exact(INFO_LEN).map(|r| r.try_into().expect("row length")).collect() };
+    to_python(py, &check(name, &trace).py()?)
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add_class::<CoreEnv>()?;
+    m.add_class::<CoreBatch>()?;
+    m.add_class::<ReferenceController>()?;
+    m.add_function(wrap_pyfunction!(features, m)?)?;
+    m.add_function(wrap_pyfunction!(default_config, m)?)?;
+    m.add_function(wrap_pyfunction!(validate_config, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_check, m)?)?;
+    m.add("INFO_FIELDS", PyList::new(py, INFO_FIELDS)?)?;
+    m.add("REWARD_TERMS", PyList::new(py, RewardTerms::NAMES)?)?;
+    m.add("TERMINATION_REASONS", PyList::new(py, TerminationReason::ALL.iter().map(|r| r.name()))?)?;
+    m.add("SCENARIOS", PyList::new(py, ScenarioName::ALL)?)?;
+    m.add("OBS_BOUND", OBS_BOUND)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
