@@ -58,7 +58,7 @@ def test_state_round_trips_through_predict() -> None:
         a2, _ = stateful.predict(obs)
         assert np.array_equal(a1, a2)
         obs, *_ = env.step(a1)
-    assert state is not None and state.shape == (1, 4)
+    assert state is not None and state.shape == (1, carfollow._core.CONTROLLER_STATE_LEN)
 
 
 def test_policy_requires_the_estimated_observation() -> None:

@@ -16,7 +16,7 @@ from carfollow._core import (
 )
 from carfollow.env import CarFollowEnv, make
 from carfollow.errors import ActionError, CarfollowError, ConfigError, ShapeError, StateError
-from carfollow.policies import SlidingModePolicy
+from carfollow.policies import HeadwayPDPolicy, IDMPolicy, RandomPolicy, SlidingModePolicy, make_policy
 from carfollow.registration import ENV_IDS, register_envs
 from carfollow.vector import CarFollowVectorEnv
 
@@ -44,6 +44,9 @@ __all__ = [
     "CarFollowVectorEnv",
     "CarfollowError",
     "ConfigError",
+    "HeadwayPDPolicy",
+    "IDMPolicy",
+    "RandomPolicy",
     "ShapeError",
     "SlidingModePolicy",
     "StateError",
@@ -51,6 +54,7 @@ __all__ = [
     "default_config",
     "features",
     "make",
+    "make_policy",
     "register_envs",
     "validate_config",
 ]

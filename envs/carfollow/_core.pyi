@@ -6,11 +6,13 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "CONTROLLER_STATE_LEN",
     "INFO_FIELDS",
     "OBS_BOUND",
     "REWARD_TERMS",
     "SCENARIOS",
     "TERMINATION_REASONS",
+    "ClassicalController",
     "CoreBatch",
     "CoreEnv",
     "ReferenceController",
@@ -26,6 +28,7 @@ REWARD_TERMS: list[str]
 TERMINATION_REASONS: list[str]
 SCENARIOS: list[str]
 OBS_BOUND: float
+CONTROLLER_STATE_LEN: int
 __version__: str
 
 _BatchResult = tuple[
@@ -84,7 +87,15 @@ class ReferenceController:
         obs: npt.NDArray[np.float32],
         state: npt.NDArray[np.float64],
         episode_start: npt.NDArray[np.bool_],
+        trace: npt.NDArray[np.float64] | None = None,
     ) -> npt.NDArray[np.float32]: ...
+
+@final
+class ClassicalController:
+    def __new__(
+        cls, kind: str, config: dict[str, Any] | None = None, params: dict[str, Any] | None = None
+    ) -> ClassicalController: ...
+    def act(self, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]: ...
 
 def features(mode: str) -> list[tuple[str, str, float, str]]: ...
 def default_config() -> dict[str, Any]: ...

@@ -10,7 +10,20 @@ import numpy as np
 from carfollow import _core
 from carfollow.errors import ConfigError, ShapeError
 
-__all__ = ["SlidingModePolicy", "env_config"]
+__all__ = [
+    "HeadwayPDPolicy",
+    "IDMPolicy",
+    "POLICIES",
+    "RandomPolicy",
+    "SlidingModePolicy",
+    "TRACE_FIELDS",
+    "env_config",
+    "load_model",
+    "make_policy",
+]
+
+#: The reference controller's internal signals kept in ``SlidingModePolicy.last_trace``.
+TRACE_FIELDS = ("s_long", "s_lat", "z_long", "z_lat", "sigma", "accel_cmd")
 
 
 def env_config(env: Any) -> dict[str, Any]:
@@ -55,7 +68,9 @@ class SlidingModePolicy:
             )
         self._ctl = _core.ReferenceController(cfg)
         self._state: np.ndarray | None = None
-        self.observation_space = getattr(env, "single_observation_space", None) or env.observation_space
+        #: The controller's internal signals of the last call, one row per env
+        #: (``TRACE_FIELDS``: S_long, S_lat, commanded S_long', S_lat', sigma, acceleration).
+        self.last_trace: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forgets the internal state: the next call starts fresh episodes."""
@@ -85,10 +100,108 @@ class SlidingModePolicy:
         elif self._state is not None and self._state.shape[0] == n:
             st, fresh = self._state, np.zeros(n, bool)
         else:
-            st, fresh = np.zeros((n, 4), np.float64), np.ones(n, bool)
-        if st.shape != (n, 4):
-            raise ShapeError(f"state has shape {st.shape}, expected ({n}, 4)")
+            st, fresh = np.zeros((n, _core.CONTROLLER_STATE_LEN), np.float64), np.ones(n, bool)
+        if st.shape != (n, _core.CONTROLLER_STATE_LEN):
+            raise ShapeError(f"state has shape {st.shape}, expected ({n}, {_core.CONTROLLER_STATE_LEN})")
         starts = fresh if episode_start is None else fresh | np.asarray(episode_start, dtype=bool).reshape(n)
-        actions = self._ctl.act(obs, st, np.ascontiguousarray(starts))
-        self._state = st
+        trace = np.zeros((n, len(TRACE_FIELDS)), np.float64)
+        actions = self._ctl.act(obs, st, np.ascontiguousarray(starts), trace)
+        self._state, self.last_trace = st, trace
         return (actions[0] if single else actions), st.copy()
+
+
+class _Stateless:
+    """``predict`` for controllers without memory, on single or batched observations."""
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = np.ascontiguousarray(obs[None, :] if single else obs)
+        if batch.ndim != 2:
+            raise ShapeError(f"observation has shape {np.shape(observation)}, expected (d,) or (n, d)")
+        actions = self._act(batch)
+        return (actions[0] if single else actions), None
+
+
+class IDMPolicy(_Stateless):
+    """The Intelligent Driver Model with highway-env's parameters (``a`` = 3, ``b`` = 5 m/s^2,
+    ``T`` = 1.5 s, ``s0`` = 10 m centre to centre, ``delta`` = 4, ``v0`` = 30 m/s) and
+    pure-pursuit steering towards the leader's rear axle. Acts on the sensor entries of any
+    observation mode; ``params`` overrides the IDM parameters."""
+
+    def __init__(self, env: Any, params: dict[str, Any] | None = None) -> None:
+        self._ctl = _core.ClassicalController("idm", env_config(env), params)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        return self._ctl.act(obs)
+
+
+class HeadwayPDPolicy(_Stateless):
+    """Constant-time-headway PD, ``a = ((v_leader - v) + lambda e) / h`` on the task's desired
+    gap (``lambda`` = 0.4 /s, acceleration within [-3, 2] m/s^2), with pure-pursuit steering.
+    Acts on the sensor entries of any observation mode; ``params`` overrides its gains."""
+
+    def __init__(self, env: Any, params: dict[str, Any] | None = None) -> None:
+        self._ctl = _core.ClassicalController("pd", env_config(env), params)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        return self._ctl.act(obs)
+
+
+class RandomPolicy(_Stateless):
+    """Uniform random actions in [-1, 1]^2, seeded."""
+
+    def __init__(self, env: Any, seed: int | None = 0) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        return self._rng.uniform(-1.0, 1.0, (obs.shape[0], 2)).astype(np.float32)
+
+
+#: Policy names for :func:`make_policy`, besides paths to saved stable-baselines3 models.
+POLICIES = {"smc": SlidingModePolicy, "idm": IDMPolicy, "pd": HeadwayPDPolicy, "random": RandomPolicy}
+
+
+def load_model(path: str) -> Any:
+    """A stable-baselines3 model saved by ``baselines/train.py`` (or any PPO, SAC or TD3 zip)."""
+    import json
+    from pathlib import Path
+
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"no model at {path}")
+    sidecar = p.with_suffix(".json")
+    algos: dict[str, type[BaseAlgorithm]] = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
+    if sidecar.exists():
+        algo = json.loads(sidecar.read_text())["algo"]
+        return algos[algo].load(p, device="cpu")
+    for cls in algos.values():
+        try:
+            return cls.load(p, device="cpu")
+        except (ValueError, KeyError, TypeError, AssertionError):
+            continue
+    raise ConfigError(f"{path} is not a PPO, SAC or TD3 model")
+
+
+def make_policy(spec: str, env: Any, seed: int = 0) -> Any:
+    """``"smc"``, ``"idm"``, ``"pd"``, ``"random"`` or a path to a saved SB3 model, for ``env``."""
+    if spec in POLICIES:
+        return RandomPolicy(env, seed) if spec == "random" else POLICIES[spec](env)
+    if spec.endswith(".zip"):
+        return load_model(spec)
+    raise ConfigError(f"policy = {spec!r}; allowed: {', '.join(POLICIES)} or a path to a .zip model")

@@ -50,11 +50,10 @@ class CarFollowSB3VecEnv(VecEnv):
 
     @classmethod
     def from_id(cls, env_id: str, num_envs: int, **kwargs: Any) -> CarFollowSB3VecEnv:
-        """The SB3 vector env for a registered id, with its scenario and episode length."""
-        spec = gym.spec(env_id)
-        kw = {**spec.kwargs, **kwargs}
-        kw.setdefault("max_episode_steps", spec.max_episode_steps)
-        return cls(num_envs, **kw)
+        """The SB3 vector env for a registered id (its scenario). Episodes end at the configured
+        scenario's end (truncation by the core), whatever the rates, unless
+        ``max_episode_steps`` is given."""
+        return cls(num_envs, **{**gym.spec(env_id).kwargs, **kwargs})
 
     def reset(self) -> np.ndarray:
         obs, _, _ = self._b.reset(self._seeds)

@@ -10,8 +10,9 @@
 //! `z' = -V_M sign(S)` if `S z > 0` else `-V_m sign(S)` (the standard law; the paper swaps the
 //! gains). Hence `S'' = z'`: each channel is a twisting loop on a double integrator, and `u`
 //! is continuous (no chattering in the actuators). The longitudinal command is an
-//! acceleration, clamped to the comfort range and turned into torque; the lateral one a
-//! steering angle, clamped. After a clamp, `z` is reset to the `S'` the clamped command
+//! acceleration, clamped to the comfort range (lifted to emergency braking when the time to
+//! collision falls below `emergency_ttc`) and turned into torque; the lateral one a steering
+//! angle, clamped. After a clamp, `z` is reset to the `S'` the clamped command
 //! achieves (anti-windup in place of the twisting law's `u' = -u` beyond the bound).
 //!
 //! Partial observability is enforced by the types: the controller sees a [`ControllerInput`]
@@ -34,9 +35,10 @@
 //! ctl.step(&sim.truth()); // the plant's true state is not a ControllerInput: does not compile
 //! ```
 //!
-//! It uses an observer's estimate once that observer has converged (finite time); before that
-//! it predicts the rate from the measured speeds with eq. (5), taking the unknown leader yaw
-//! rate as zero.
+//! It uses an observer's estimate while that observer is converged (after its finite
+//! convergence time, and as long as it keeps sliding); otherwise it predicts the rate from the
+//! measured speeds with eq. (5), with the leader yaw rate estimate (0 if that observer is not
+//! converged either).
 
 use serde::{Deserialize, Serialize};
 
@@ -70,6 +72,12 @@ pub struct ControllerParams {
     pub accel_min: f64,
     /// Comfort limit: largest commanded acceleration [m/s^2].
     pub accel_max: f64,
+    /// Below this time to collision (gap over closing speed) the comfort limit on braking is
+    /// lifted down to `emergency_decel` [s]: comfort while following, full braking when the
+    /// leader brakes harder than comfort allows.
+    pub emergency_ttc: f64,
+    /// Most negative acceleration commanded in an emergency [m/s^2].
+    pub emergency_decel: f64,
     /// Comfort limit on the steering angle [rad] (the vehicle's own limit also applies).
     pub steering_max: f64,
     /// The integral of `sigma` accumulates only while `|sigma|` is below this [m]
@@ -92,6 +100,8 @@ impl Default for ControllerParams {
             lat_gain_max: 2.0,
             accel_min: -2.5,
             accel_max: 1.8,
+            emergency_ttc: 2.5,
+            emergency_decel: -7.0,
             steering_max: 0.1,
             integral_zone: 0.5,
             lateral_min_speed: 2.0,
@@ -117,6 +127,8 @@ impl ControllerParams {
         }
         check(p, "accel_min", self.accel_min, Interval::closed_open(-20.0, 0.0))?;
         check(p, "accel_max", self.accel_max, Interval::open_closed(0.0, 20.0))?;
+        check(p, "emergency_ttc", self.emergency_ttc, Interval::closed(0.0, 60.0))?;
+        check(p, "emergency_decel", self.emergency_decel, Interval::closed_open(-20.0, 0.0))?;
         check(p, "steering_max", self.steering_max, Interval::open_closed(0.0, 1.0))?;
         check(p, "integral_zone", self.integral_zone, Interval::closed(0.0, 100.0))?;
         check(p, "lateral_min_speed", self.lateral_min_speed, Interval::closed(0.0, 20.0))
@@ -150,7 +162,7 @@ pub struct ControllerTrace {
 }
 
 /// What the controller carries from one control step to the next.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ControllerState {
     /// Commanded `S_long'` [m/s].
     pub z_long: f64,
@@ -160,18 +172,35 @@ pub struct ControllerState {
     pub integral: f64,
     /// Steering angle held while the lateral loop is inactive [rad].
     pub steering: f64,
+    /// The leader's measured speed at the previous step [m/s] (NaN before the first step).
+    pub leader_speed: f64,
+    /// The leader's acceleration, differentiated from its measured speed and low-passed
+    /// [m/s^2], for emergency braking.
+    pub leader_accel: f64,
 }
 
-impl ControllerState {
-    /// As an array `[z_long, z_lat, integral, steering]`.
-    pub fn to_array(self) -> [f64; 4] {
-        [self.z_long, self.z_lat, self.integral, self.steering]
-    }
-    /// From an array `[z_long, z_lat, integral, steering]`.
-    pub fn from_array(a: [f64; 4]) -> Self {
-        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3] }
+impl Default for ControllerState {
+    fn default() -> Self {
+        Self { z_long: 0.0, z_lat: 0.0, integral: 0.0, steering: 0.0, leader_speed: f64::NAN, leader_accel: 0.0 }
     }
 }
+
+/// Length of [`ControllerState::to_array`].
+pub const CONTROLLER_STATE_LEN: usize = 6;
+
+impl ControllerState {
+    /// As an array `[z_long, z_lat, integral, steering, leader_speed, leader_accel]`.
+    pub fn to_array(self) -> [f64; CONTROLLER_STATE_LEN] {
+        [self.z_long, self.z_lat, self.integral, self.steering, self.leader_speed, self.leader_accel]
+    }
+    /// From an array laid out as [`ControllerState::to_array`].
+    pub fn from_array(a: [f64; CONTROLLER_STATE_LEN]) -> Self {
+        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3], leader_speed: a[4], leader_accel: a[5] }
+    }
+}
+
+/// Time constant of the low-pass on the leader's differentiated speed [s].
+const LEADER_ACCEL_TAU: f64 = 0.1;
 
 /// The controller's state across control steps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -266,7 +295,21 @@ impl SlidingModeController {
         // Longitudinal: S' = dxr' + h vxs' = z, so the commanded acceleration is (z - dxr')/h.
         let s_long = m.dxr + self.spacing.standstill_gap + h * m.vxs;
         self.st.z_long = twist(self.st.z_long, s_long, p.long_gain_min, p.long_gain_max, self.dt);
-        let accel = ((self.st.z_long - d.dxr) / h).clamp(p.accel_min, p.accel_max);
+        let mut accel = ((self.st.z_long - d.dxr) / h).clamp(p.accel_min, p.accel_max);
+        // The leader's acceleration, from its measured speed: the emergency braking needs it.
+        if self.st.leader_speed.is_finite() {
+            let raw = (m.vxl - self.st.leader_speed) / self.dt;
+            self.st.leader_accel += (self.dt / (LEADER_ACCEL_TAU + self.dt)) * (raw - self.st.leader_accel);
+        }
+        self.st.leader_speed = m.vxl;
+        let (gap, closing) = (-m.dxr, d.dxr);
+        if closing > 0.0 && gap < p.emergency_ttc * closing {
+            // Emergency: match the leader's braking and cancel the closing speed within the gap
+            // left (down to half the standstill gap), beyond comfort if need be.
+            let room = (gap - 0.5 * self.spacing.standstill_gap).max(0.1);
+            let required = self.st.leader_accel.min(0.0) - closing * closing / (2.0 * room);
+            accel = accel.min(required).max(p.emergency_decel);
+        }
         self.st.z_long = d.dxr + h * accel;
         let torque = ((accel - c.f0) / c.g0).clamp(veh.torque_min, veh.torque_max);
 
@@ -344,6 +387,35 @@ mod tests {
             assert!((-2.5..=1.8).contains(&a));
         }
         assert_eq!(c.trace().accel_cmd, -2.5, "saturates braking when far too close");
+    }
+
+    #[test]
+    fn emergency_braking_below_the_ttc_threshold() {
+        // 10 m behind a leader at constant speed, closing at 8 m/s: TTC 1.25 s < 2.5 s;
+        // cancelling the closing speed within the 9 m left takes 64 / 18 = 3.56 m/s^2.
+        let mut c = controller();
+        let mut input = at_rest_input(-10.0, 12.0);
+        input.meas.vxs = 20.0;
+        input.est.dxr_dot = 8.0;
+        c.step(&input);
+        assert!((c.trace().accel_cmd + 64.0 / 18.0).abs() < 1e-9, "{}", c.trace().accel_cmd);
+        // Closer still: capped at the emergency limit.
+        input.meas.dxr = -2.5;
+        c.step(&input);
+        assert_eq!(c.trace().accel_cmd, -7.0);
+        // A braking leader (its measured speed falling 4 m/s^2) adds its deceleration.
+        let mut c = controller();
+        (input.meas.dxr, input.est.dxr_dot) = (-10.0, 6.0);
+        for k in 0..100 {
+            input.meas.vxl = 12.0 - 0.04 * k as f64;
+            c.step(&input);
+        }
+        assert!((c.state().leader_accel + 4.0).abs() < 1e-3, "{}", c.state().leader_accel);
+        assert!((c.trace().accel_cmd - (-4.0 - 36.0 / 18.0)).abs() < 1e-3, "{}", c.trace().accel_cmd); // filter lag
+        // Not closing: comfort again.
+        input.est.dxr_dot = -1.0;
+        c.step(&input);
+        assert!(c.trace().accel_cmd >= -2.5);
     }
 
     #[test]

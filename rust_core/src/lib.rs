@@ -10,6 +10,7 @@
 //! - [`sensors`]: what the follower measures (Table 1), with optional noise and sample rates;
 //! - [`observer`]: the sub-optimal second-order sliding-mode observers (sec. III);
 //! - [`controller`]: the twisting-algorithm sliding-mode controller (sec. IV);
+//! - [`classical`]: IDM and constant-headway PD with pure pursuit, as baselines;
 //! - [`scenario`]: the paper's lane change and stop and go, and a seeded random generator;
 //! - [`sim`]: one pair, RK4 in the global frame; [`task`]: the RL task on top of it;
 //! - [`batch`]: many pairs in parallel.
@@ -17,6 +18,7 @@
 //! Pure Rust on nalgebra; the Python bindings live behind the `python` feature.
 
 pub mod batch;
+pub mod classical;
 pub mod config;
 pub mod controller;
 pub mod error;

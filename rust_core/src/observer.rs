@@ -13,7 +13,7 @@ use crate::sensors::Measurement;
 
 /// Gains of one observer channel.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct ChannelParams {
     /// `gamma*` in (0, 1].
     pub gamma_star: f64,
@@ -21,8 +21,10 @@ pub struct ChannelParams {
     pub gain: f64,
     /// Initial observation error `e(0) = y(0) - yhat(0)` [unit] (the paper's table entry).
     pub initial_error: f64,
-    /// The derivative estimate counts as converged once the error bound implied by the last
-    /// extremum, `sqrt(2 U |e_M|)`, falls below this [unit/s]. Latched for the episode.
+    /// The derivative estimate counts as converged while the error bound implied by the last
+    /// extremum and the current error, `sqrt(2 U max(|e_M|, |e|))`, is below this [unit/s].
+    /// It drops again when the observer loses the sliding mode (`|y''|` beyond what `U`
+    /// can follow), so a controller can stop trusting the estimate.
     pub convergence_tol: f64,
 }
 
@@ -35,16 +37,10 @@ impl ChannelParams {
     }
 }
 
-impl Default for ChannelParams {
-    fn default() -> Self {
-        ObserverParams::default().dxr
-    }
-}
-
 /// One [`ChannelParams`] per observed signal. Defaults: the paper's gains (Tables 2-3) for
 /// `dxr` and `dyr`; for `psi_r` the paper prints none and `U = 2 rad/s^2` is MODEL.md's choice.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(from = "ObserverOverrides")]
 pub struct ObserverParams {
     /// Longitudinal offset `dxr` [m]: gives `dxr'`.
     pub dxr: ChannelParams,
@@ -59,7 +55,48 @@ impl Default for ObserverParams {
         Self {
             dxr: ChannelParams { gamma_star: 0.75, gain: 15.0, initial_error: 10.0, convergence_tol: 0.1 },
             dyr: ChannelParams { gamma_star: 0.75, gain: 5.0, initial_error: 0.05, convergence_tol: 0.05 },
-            psi_r: ChannelParams { gamma_star: 0.75, gain: 2.0, initial_error: 0.01, convergence_tol: 0.005 },
+            psi_r: ChannelParams { gamma_star: 0.75, gain: 2.0, initial_error: 0.01, convergence_tol: 0.01 },
+        }
+    }
+}
+
+/// What a configuration may say about the observers: any field of any channel, each missing
+/// one taking that channel's own default (the channels' defaults differ).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObserverOverrides {
+    dxr: Option<ChannelOverrides>,
+    dyr: Option<ChannelOverrides>,
+    psi_r: Option<ChannelOverrides>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ChannelOverrides {
+    gamma_star: Option<f64>,
+    gain: Option<f64>,
+    initial_error: Option<f64>,
+    convergence_tol: Option<f64>,
+}
+
+impl ChannelOverrides {
+    fn over(self, d: ChannelParams) -> ChannelParams {
+        ChannelParams {
+            gamma_star: self.gamma_star.unwrap_or(d.gamma_star),
+            gain: self.gain.unwrap_or(d.gain),
+            initial_error: self.initial_error.unwrap_or(d.initial_error),
+            convergence_tol: self.convergence_tol.unwrap_or(d.convergence_tol),
+        }
+    }
+}
+
+impl From<ObserverOverrides> for ObserverParams {
+    fn from(o: ObserverOverrides) -> Self {
+        let d = Self::default();
+        Self {
+            dxr: o.dxr.unwrap_or_default().over(d.dxr),
+            dyr: o.dyr.unwrap_or_default().over(d.dyr),
+            psi_r: o.psi_r.unwrap_or_default().over(d.psi_r),
         }
     }
 }
@@ -109,7 +146,7 @@ impl SubOptimalObserver {
 
     fn update_converged(&mut self) {
         let tol = self.params.convergence_tol;
-        self.converged |= 2.0 * self.params.gain * self.e_max.abs() <= tol * tol;
+        self.converged = 2.0 * self.params.gain * self.e_max.abs().max(self.e_prev.abs()) <= tol * tol;
     }
 
     /// One step of length `dt` with the measurement `y`; returns the derivative estimate.
@@ -122,11 +159,11 @@ impl SubOptimalObserver {
             // The successive differences change sign: the previous sample was an extremum.
             if de * self.de_prev < 0.0 {
                 self.e_max = self.e_prev;
-                self.update_converged();
             }
             self.de_prev = de;
         }
         self.e_prev = e;
+        self.update_converged();
         let half = 0.5 * self.e_max;
         let gamma = if (e - half) * (self.e_max - e) > 0.0 { p.gamma_star } else { 1.0 };
         let eta = gamma * p.gain * sgn(e - half);
@@ -136,7 +173,7 @@ impl SubOptimalObserver {
         self.v_hat
     }
 
-    /// Whether the derivative estimate has converged (latched).
+    /// Whether the derivative estimate is converged now.
     pub fn converged(&self) -> bool {
         self.converged
     }
@@ -271,6 +308,14 @@ mod tests {
         }
         let t = t_conv.expect("converges");
         assert!(t > 1.0 && t < 5.0, "converged at {t}");
+        assert!(o.converged(), "and stays converged on a signal it can follow");
+        // A jump it cannot follow drops the flag until the observer slides again.
+        o.update(1.0, dt);
+        assert!(!o.converged());
+        for _ in 0..6000 {
+            o.update(1.0, dt);
+        }
+        assert!(o.converged());
         // A zero initial error counts as converged from the start.
         let o = SubOptimalObserver::new(ChannelParams { initial_error: 0.0, ..p }, 3.0);
         assert!(o.converged());
@@ -292,8 +337,19 @@ mod tests {
     }
 
     #[test]
+    fn a_partial_override_keeps_the_channels_own_defaults() {
+        let p: ObserverParams = serde_json::from_str(r#"{"psi_r": {"convergence_tol": 0.02}}"#).unwrap();
+        let d = ObserverParams::default();
+        assert_eq!(p.psi_r, ChannelParams { convergence_tol: 0.02, ..d.psi_r });
+        assert_eq!((p.dxr, p.dyr), (d.dxr, d.dyr));
+        let e = serde_json::from_str::<ObserverParams>(r#"{"dyr": {"gian": 1}}"#).unwrap_err().to_string();
+        assert!(e.contains("unknown field `gian`"), "{e}");
+    }
+
+    #[test]
     fn validation() {
-        let p = ObserverParams { dyr: ChannelParams { gamma_star: 1.5, ..Default::default() }, ..Default::default() };
+        let d = ObserverParams::default();
+        let p = ObserverParams { dyr: ChannelParams { gamma_star: 1.5, ..d.dyr }, ..d };
         let msg = p.validate("observer").unwrap_err().to_string();
         assert!(msg.contains("observer.dyr.gamma_star = 1.5") && msg.contains("(0, 1]"), "{msg}");
     }

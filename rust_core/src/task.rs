@@ -64,9 +64,9 @@ const ESTIMATED_EXTRA: [Feature; 7] = [
     feat("lateral_offset_rate_est", "m/s", 2.0, "observer estimate of dyr'"),
     feat("relative_heading_rate_est", "rad/s", 0.2, "observer estimate of psi_r'"),
     feat("yaw_rate_leader_est", "rad/s", 0.5, "psi_r' estimate plus gyro: leader yaw rate rl"),
-    feat("dxr_observer_converged", "1", 1.0, "1 once the dxr observer has converged"),
-    feat("dyr_observer_converged", "1", 1.0, "1 once the dyr observer has converged"),
-    feat("psi_r_observer_converged", "1", 1.0, "1 once the psi_r observer has converged"),
+    feat("dxr_observer_converged", "1", 1.0, "1 while the dxr observer is converged"),
+    feat("dyr_observer_converged", "1", 1.0, "1 while the dyr observer is converged"),
+    feat("psi_r_observer_converged", "1", 1.0, "1 while the psi_r observer is converged"),
 ];
 
 const FULL_EXTRA: [Feature; 6] = [
@@ -556,25 +556,43 @@ impl Task {
     }
 }
 
+/// Unscales an observation of `cfg`'s mode, checking its length and finiteness.
+fn unscale(obs: &[f32], cfg: &Config) -> Result<[f64; OBS_MAX]> {
+    let mode = cfg.observation;
+    if obs.len() != mode.len() {
+        return Err(Error::Shape { field: "observation".into(), got: obs.len(), expected: mode.len() });
+    }
+    let extra: &[Feature] = match mode {
+        ObservationMode::Estimated => &ESTIMATED_EXTRA,
+        ObservationMode::Measured => &[],
+        ObservationMode::Full => &FULL_EXTRA,
+    };
+    let mut v = [0.0f64; OBS_MAX];
+    for ((x, &o), f) in v.iter_mut().zip(obs).zip(COMMON.iter().chain(extra)) {
+        if !o.is_finite() {
+            return Err(Error::NonFiniteAction { field: format!("observation ({})", f.name), value: o as f64 });
+        }
+        *x = o as f64 * f.scale;
+    }
+    Ok(v)
+}
+
+/// The sensor readings in an observation of any mode (entries 0-7; in `"full"` mode they are
+/// the true values). The follower's heading `psi_s` is not observed and is 0.
+pub fn decode_measurement(obs: &[f32], cfg: &Config) -> Result<Measurement> {
+    let v = unscale(obs, cfg)?;
+    Ok(Measurement { vxl: v[4], vxs: v[5], psi_s: 0.0, rs: v[7], vys: v[6], dxr: -v[0], dyr: v[2], psi_r: v[3] })
+}
+
 /// Reads a controller's input back from an `"estimated"` observation (the inverse of
 /// [`Task::observe`] in that mode, up to float32 rounding): what a policy acting on the
-/// observation alone knows. The follower's heading `psi_s` is not observed and is 0.
+/// observation alone knows.
 pub fn decode_estimated(obs: &[f32], cfg: &Config) -> Result<ControllerInput> {
     if cfg.observation != ObservationMode::Estimated {
         return Err(crate::error::inconsistent("", "observation", "the reference controller acts on the \"estimated\" observation"));
     }
-    if obs.len() != OBS_MAX {
-        return Err(Error::Shape { field: "observation".into(), got: obs.len(), expected: OBS_MAX });
-    }
-    let feats = COMMON.iter().chain(&ESTIMATED_EXTRA);
-    let mut v = [0.0f64; OBS_MAX];
-    for ((x, &o), f) in v.iter_mut().zip(obs).zip(feats) {
-        if !o.is_finite() {
-            return Err(Error::NonFiniteAction { field: format!("observation[{}] ({})", f.name, f.name), value: o as f64 });
-        }
-        *x = o as f64 * f.scale;
-    }
-    let meas = Measurement { vxl: v[4], vxs: v[5], psi_s: 0.0, rs: v[7], vys: v[6], dxr: -v[0], dyr: v[2], psi_r: v[3] };
+    let meas = decode_measurement(obs, cfg)?;
+    let v = unscale(obs, cfg)?;
     let est = Estimates {
         dxr_dot: -v[10],
         dyr_dot: v[11],

@@ -29,7 +29,7 @@ fn assert_observers_track(trace: &Trace) {
     let conv = trace.column("observers_converged").unwrap();
     let t_all = t.iter().zip(&conv).find(|(_, c)| **c == 3.0).map(|(t, _)| *t).expect("all converge");
     assert!(t_all < 3.0, "observers converged at {t_all} s");
-    assert!(conv.iter().skip_while(|c| **c < 3.0).all(|c| *c == 3.0), "convergence is latched");
+    assert!(conv.iter().skip_while(|c| **c < 3.0).all(|c| *c == 3.0), "the observers keep sliding: no dropout");
     for (est, truth, tol) in [
         ("dxr_dot_est", "dxr_dot_true", 0.03),
         ("dyr_dot_est", "dyr_dot_true", 0.01),

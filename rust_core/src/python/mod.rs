@@ -12,7 +12,7 @@ use pythonize::{Depythonizer, pythonize};
 use self::errors::IntoPy;
 use crate::batch::{Batch, BatchOut, TERMS_LEN};
 use crate::config::{Config, deserialize};
-use crate::controller::{ControllerState, SlidingModeController};
+use crate::controller::{CONTROLLER_STATE_LEN, ControllerState, SlidingModeController};
 use crate::error::Error;
 use crate::paper::{Trace, check};
 use crate::reward::RewardTerms;
@@ -327,35 +327,90 @@ impl ReferenceController {
     }
 
     /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32; updates `state`
-    /// `(n, 4)` in place, first zeroing the rows where `episode_start` is set.
+    /// `(n, 6)` in place, first resetting the rows where `episode_start` is set. If `trace` (an
+    /// `(n, 6)` float64 array) is given, it receives the controller's internal signals
+    /// `[S_long, S_lat, z_long, z_lat, sigma, accel_cmd]`.
+    #[pyo3(signature = (obs, state, episode_start, trace = None))]
     fn act<'py>(
         &self,
         py: Python<'py>,
         obs: PyReadonlyArray2<'py, f32>,
         state: &Bound<'py, PyArray2<f64>>,
         episode_start: PyReadonlyArray1<'py, bool>,
+        trace: Option<&Bound<'py, PyArray2<f64>>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = obs.shape()[0];
         let d = obs.shape()[1];
-        for (field, got, expected) in [("observation columns", d, task::OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], 4), ("episode_start", episode_start.len(), n)] {
+        for (field, got, expected) in [("observation columns", d, task::OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], CONTROLLER_STATE_LEN), ("episode_start", episode_start.len(), n)] {
             if got != expected {
                 return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
             }
         }
         let o = contiguous(&obs, "obs")?;
         let starts = contiguous(&episode_start, "episode_start")?;
+        if let Some(tr) = trace
+            && (tr.shape() != [n, 6] || !tr.is_c_contiguous())
+        {
+            return Err(errors::to_py(Error::Shape { field: "trace (C-contiguous, n x 6)".into(), got: tr.len(), expected: 6 * n }));
+        }
         let mut st = state.readwrite();
         let st = st.as_slice_mut().map_err(|_| errors::to_py(Error::Shape { field: "state (not C-contiguous)".into(), got: 0, expected: 0 }))?;
+        let mut tr = trace.map(|t| t.readwrite());
         let mut actions = vec![0f32; 2 * n];
         for i in 0..n {
             let input = task::decode_estimated(&o[i * d..(i + 1) * d], &self.cfg).py()?;
             let mut ctl = self.template;
-            let row = &mut st[4 * i..4 * i + 4];
+            let k = CONTROLLER_STATE_LEN;
+            let row = &mut st[k * i..k * (i + 1)];
             if !starts[i] {
-                ctl.set_state(ControllerState::from_array([row[0], row[1], row[2], row[3]]));
+                ctl.set_state(ControllerState::from_array(row.try_into().expect("row length")));
             }
             let a = task::command_to_action(ctl.step(&input), &self.cfg.vehicle);
             row.copy_from_slice(&ctl.state().to_array());
+            if let Some(tr) = tr.as_mut() {
+                let t = ctl.trace();
+                let out = tr.as_slice_mut().expect("checked contiguous");
+                out[6 * i..6 * i + 6].copy_from_slice(&[t.s_long, t.s_lat, t.z_long, t.z_lat, t.sigma, t.accel_cmd]);
+            }
+            actions[2 * i] = a[0] as f32;
+            actions[2 * i + 1] = a[1] as f32;
+        }
+        PyArray1::from_vec(py, actions).reshape([n, 2])
+    }
+}
+
+/// A classical baseline (`"idm"` or `"pd"`, both with pure-pursuit steering) acting on the
+/// sensor entries of any observation mode. Stateless.
+#[pyclass(module = "carfollow._core")]
+struct ClassicalController {
+    cfg: Config,
+    ctl: crate::classical::ClassicalController,
+}
+
+#[pymethods]
+impl ClassicalController {
+    #[new]
+    #[pyo3(signature = (kind, config = None, params = None))]
+    fn new(kind: &str, config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        use crate::classical::{HeadwayPdParams, IdmParams, Longitudinal};
+        let cfg = config_from(config)?;
+        let params = params.filter(|p| !p.is_none());
+        let law = match kind {
+            "idm" => Longitudinal::Idm(params.map(|p| from_python::<IdmParams>(p, "idm")).transpose()?.unwrap_or_default()),
+            "pd" => Longitudinal::HeadwayPd(params.map(|p| from_python::<HeadwayPdParams>(p, "pd")).transpose()?.unwrap_or_default(), cfg.spacing),
+            _ => return Err(errors::to_py(crate::error::inconsistent("", "kind", format!("unknown baseline {kind:?}; allowed: idm, pd")))),
+        };
+        Ok(Self { ctl: crate::classical::ClassicalController::new(law, &cfg.vehicle).py()?, cfg })
+    }
+
+    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32.
+    fn act<'py>(&self, py: Python<'py>, obs: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (n, d) = (obs.shape()[0], obs.shape()[1]);
+        let o = contiguous(&obs, "obs")?;
+        let mut actions = vec![0f32; 2 * n];
+        for i in 0..n {
+            let m = task::decode_measurement(&o[i * d..(i + 1) * d], &self.cfg).py()?;
+            let a = task::command_to_action(self.ctl.step(&m), &self.cfg.vehicle);
             actions[2 * i] = a[0] as f32;
             actions[2 * i + 1] = a[1] as f32;
         }
@@ -402,6 +457,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     m.add_class::<ReferenceController>()?;
+    m.add_class::<ClassicalController>()?;
     m.add_function(wrap_pyfunction!(features, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;
@@ -411,6 +467,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("TERMINATION_REASONS", PyList::new(py, TerminationReason::ALL.iter().map(|r| r.name()))?)?;
     m.add("SCENARIOS", PyList::new(py, ScenarioName::ALL)?)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
+    m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,112 @@
+"""The commands and scripts end to end, with tiny budgets: the reproduction passes the paper's
+bounds, every algorithm trains and saves a model that the evaluation loads, and a CI-sized PPO
+run learns to follow clearly better than a random policy."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import carfollow
+import gymnasium as gym
+import numpy as np
+import pytest
+from carfollow.cli import main, run_episode
+from carfollow.policies import RandomPolicy, load_model
+
+ROOT = Path(__file__).resolve().parent.parent
+PY = [sys.executable]
+
+
+def _script(name: str, *args: str, timeout: int = 600) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run([*PY, str(ROOT / "baselines" / name), *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, check=False)  # fmt: skip
+
+
+def test_reproduce_writes_figures_metrics_and_series_and_passes(tmp_path: Path) -> None:
+    assert main(["reproduce", "--out", str(tmp_path), "--quiet"]) == 0
+    for name in ["fig3_lane_change_observers.png", "fig4_lane_change_control.png", "fig5_stop_and_go.png",
+                 "metrics.md", "metrics.json", "lane_change.csv", "stop_and_go.csv"]:  # fmt: skip
+        assert (tmp_path / name).stat().st_size > 500, name
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert all(c["pass"] for m in metrics.values() for c in m["checks"])
+    assert metrics["lane_change"]["observer_rms_after_3s"]["dxr'"] < 0.03
+    with (tmp_path / "stop_and_go.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 8001 and {"t", "gap", "dxr_dot_est", "s_lat", "reward"} <= set(rows[0])
+    assert "| final spacing error |" in (tmp_path / "metrics.md").read_text()
+
+
+def test_simulate_every_policy(tmp_path: Path) -> None:
+    for policy in ["smc", "idm", "pd", "random"]:
+        out = tmp_path / f"{policy}.csv"
+        assert main(["simulate", "--env", "carfollow/LaneChange-v0", "--policy", policy, "--seed", "3", "--out",
+                     str(out), "--quiet"]) == 0  # fmt: skip
+        with out.open() as f:
+            rows = list(csv.DictReader(f))
+        assert len(rows) > 10 and float(rows[1]["t"]) == pytest.approx(0.01)
+    assert main(["simulate", "--policy", "nonsense", "--out", str(tmp_path / "x.csv"), "--quiet"]) == 2
+
+
+def test_help_explains_both_commands() -> None:
+    out = subprocess.run([*PY, "-m", "carfollow.cli", "--help"], capture_output=True, text=True, check=True)
+    assert "reproduce" in out.stdout and "simulate" in out.stdout
+    out = subprocess.run(["carfollow", "simulate", "--help"], capture_output=True, text=True, check=True)
+    assert "--policy" in out.stdout
+
+
+def test_every_algorithm_trains_and_the_evaluation_loads_the_models(tmp_path: Path) -> None:
+    models = []
+    for algo in ["ppo", "sac", "td3"]:
+        out = tmp_path / algo
+        extra = ["--set", "learning_starts=500"] if algo != "ppo" else ["--set", "n_steps=64"]
+        r = _script("train.py", "--algo", algo, "--env", "carfollow/LaneChange-v0", "--timesteps", "2000",
+                    "--eval-every", "1000", "--eval-episodes", "1", "--checkpoint-every", "1000", "--out", str(out),
+                    "--no-progress", *extra)  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]
+        meta = json.loads((out / "model.json").read_text())
+        assert meta["algo"] == algo and meta["env_kwargs"]["timing"]["control_hz"] == 20
+        assert (out / "learning_curve.csv").exists() and list((out / "checkpoints").glob("*.zip"))
+        models.append(str(out / "model.zip"))
+    r = _script("evaluate.py", "--policies", "smc", "idm", *models, "--episodes", "2", "--out", str(tmp_path / "eval"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    table = (tmp_path / "eval" / "evaluation.md").read_text()
+    assert "| smc |" in table and "| ppo |" in table and "| td3 |" in table
+    assert (tmp_path / "eval" / "evaluation.png").exists()
+    results = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
+    assert results["smc"]["LaneChange-v0"]["collisions"] == 0
+
+
+def test_ppo_learns_to_follow_better_than_random(tmp_path: Path) -> None:
+    out = tmp_path / "ppo"
+    budget = ["--timesteps", "60000", "--eval-every", "20000", "--eval-episodes", "1", "--seed", "1"]
+    r = _script(
+        "train.py", "--algo", "ppo", "--env", "carfollow/LaneChange-v0", *budget, "--out", str(out), "--no-progress"
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    kwargs = json.loads((out / "model.json").read_text())["env_kwargs"]
+    env = carfollow.make("carfollow/LaneChange-v0", **kwargs)
+    learned = run_episode(env, load_model(str(out / "model.zip")), seed=0).episode_return
+    randoms = [run_episode(env, RandomPolicy(env, seed=s), seed=s).episode_return for s in range(3)]
+    assert learned > max(randoms) + 10.0, (learned, randoms)
+    curve = np.loadtxt(out / "learning_curve.csv", delimiter=",", skiprows=1)
+    assert curve.shape[0] == 3
+
+
+def test_benchmark_script_runs() -> None:
+    r = _script("benchmark.py", "--seconds", "0.2")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "native vector env, 1024 envs" in r.stdout and "highway-fast-v0" in r.stdout
+
+
+def test_make_policy_rejects_unknown_names_and_missing_models() -> None:
+    env = gym.make("carfollow/LaneChange-v0")
+    with pytest.raises(carfollow.ConfigError, match="allowed: smc, idm, pd, random"):
+        carfollow.make_policy("mpc", env)
+    with pytest.raises(carfollow.ConfigError, match="no model"):
+        carfollow.make_policy("missing.zip", env)
