@@ -21,9 +21,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import carfollow  # noqa: F401  (registers the ids)
 import gymnasium as gym
 import numpy as np
+
+import carfollow  # noqa: F401  (registers the ids)
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 MARK_BEGIN, MARK_END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"

@@ -23,9 +23,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-import carfollow
 import gymnasium as gym
 import numpy as np
+
+import carfollow
 from carfollow import _core
 from carfollow.policies import make_policy
 

@@ -31,14 +31,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import carfollow
 import numpy as np
 import yaml
-from carfollow.sb3 import CarFollowSB3VecEnv
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+
+import carfollow
+from carfollow.sb3 import CarFollowSB3VecEnv
 
 ALGOS = {"ppo": PPO, "sac": SAC, "td3": TD3}
 

@@ -11,10 +11,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import carfollow
 import gymnasium as gym
 import numpy as np
 import pytest
+
+import carfollow
 from carfollow.cli import main, run_episode
 from carfollow.policies import RandomPolicy, load_model
 

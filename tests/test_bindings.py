@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
-import carfollow
 import numpy as np
 import pytest
+
+import carfollow
 from carfollow import _core
 from carfollow.env import CarFollowEnv
 

@@ -10,12 +10,13 @@ import subprocess
 import sys
 import warnings
 
-import carfollow
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import carfollow
 
 
 def test_gymnasium_and_sb3_checkers_pass_without_warnings(env_id: str) -> None:

@@ -3,12 +3,13 @@ stable-baselines3's evaluate_policy, and the default reward ranks it far above r
 
 from __future__ import annotations
 
-import carfollow
 import gymnasium as gym
 import numpy as np
 import pytest
-from carfollow import _core
 from stable_baselines3.common.evaluation import evaluate_policy
+
+import carfollow
+from carfollow import _core
 
 
 def _episode(env_id: str) -> np.ndarray:

@@ -24,3 +24,11 @@ def test_package_type_checks_strictly() -> None:
 
 def test_py_typed_ships() -> None:
     assert (Path(carfollow.__file__).parent / "py.typed").exists()
+
+
+def test_python_sources_are_lint_clean() -> None:
+    for cmd in (["check"], ["format", "--check"]):
+        out = subprocess.run(
+            [sys.executable, "-m", "ruff", *cmd, "envs", "tests", "baselines"], cwd=ROOT, capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stdout + out.stderr

@@ -5,12 +5,13 @@ from __future__ import annotations
 import threading
 import time
 
-import carfollow
 import gymnasium as gym
 import numpy as np
 import pytest
-from carfollow.sb3 import CarFollowSB3VecEnv
 from stable_baselines3.common.vec_env import DummyVecEnv
+
+import carfollow
+from carfollow.sb3 import CarFollowSB3VecEnv
 
 KW = {"sensors": {"lidar": {"noise_std": 0.05, "rate_hz": 20}}}
 

@@ -181,7 +181,7 @@ mod tests {
         assert!(c.steering(&meas(30.0, 20.0, 20.0, 1.0)) < 0.0);
         // Small-angle check: delta ~ 2 L y / ld^2 with y = -1, ld = 30 + 2.7.
         let d = c.steering(&meas(30.0, 20.0, 20.0, 1.0));
-        assert!((d - (2.0 * 2.7 * -1.0 / (32.7f64.powi(2) + 1.0)).atan()).abs() < 1e-12);
+        assert!((d - (-2.0 * 2.7 / (32.7f64.powi(2) + 1.0)).atan()).abs() < 1e-12);
     }
 
     #[test]

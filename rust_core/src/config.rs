@@ -104,7 +104,26 @@ impl Config {
         self.spacing.validate("spacing")?;
         self.controller.validate("controller")?;
         self.reward.validate("reward")?;
-        self.termination.validate("termination")
+        self.termination.validate("termination")?;
+        self.check_stiffness()
+    }
+
+    /// RK4 is stable for `|lambda| dt <~ 2.78`. The stiffest mode of the tires is at low speed,
+    /// where the slip denominators are floored at `low_speed`: require `|lambda| dt <= 2.5`.
+    fn check_stiffness(&self) -> Result<()> {
+        let v = &self.vehicle;
+        let (cf2, cr2) = (2.0 * v.cornering_front, 2.0 * v.cornering_rear);
+        let lateral = (cf2 + cr2) / (v.mass * v.low_speed);
+        let yaw = (cf2 * v.lf * v.lf + cr2 * v.lr * v.lr) / (v.yaw_inertia * v.low_speed);
+        let lambda = lateral.max(yaw);
+        let needed = lambda / 2.5;
+        if self.timing.physics_hz < needed {
+            return Err(inconsistent("timing", "physics_hz", format!(
+                "{} Hz is too slow for these tires: their fastest mode ({lambda:.0}/s at vehicle.low_speed) needs at least {needed:.0} Hz",
+                self.timing.physics_hz
+            )));
+        }
+        Ok(())
     }
 
     /// Reads a configuration from JSON (missing keys take their defaults) and validates it.
@@ -170,5 +189,11 @@ mod tests {
         assert!(e.contains("timing.control_hz = 0"), "{e}");
         let t = TimingParams { physics_hz: 1000.0, control_hz: 100.0 };
         assert_eq!(t.substeps(), 10);
+        // Stiff tires at a low physics rate would make RK4 blow up: refused up front.
+        let e = Config::from_json(r#"{"timing": {"physics_hz": 100, "control_hz": 100}, "vehicle": {"cornering_front": 300000, "cornering_rear": 300000}}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("timing.physics_hz") && e.contains("too slow for these tires"), "{e}");
+        Config::from_json(r#"{"timing": {"physics_hz": 100, "control_hz": 100}}"#).unwrap();
     }
 }

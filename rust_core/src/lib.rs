@@ -22,6 +22,8 @@ pub mod classical;
 pub mod config;
 pub mod controller;
 pub mod error;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod integrate;
 pub mod leader;
 pub mod observer;
