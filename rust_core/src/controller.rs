@@ -43,7 +43,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, inconsistent};
-use crate::observer::Estimates;
+use crate::observer::{Estimates, sgn};
 use crate::relative::{PairMotion, Relative, RelativeRates, rates, second_order};
 use crate::sensors::Measurement;
 use crate::spacing::SpacingPolicy;
@@ -211,17 +211,6 @@ pub struct SlidingModeController {
     dt: f64,
     st: ControllerState,
     trace: ControllerTrace,
-}
-
-#[inline]
-fn sgn(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
 }
 
 /// One twisting step on `z` (the commanded `S'`) given `S`.

@@ -110,8 +110,9 @@ impl ObserverParams {
     }
 }
 
+/// The sign with `sgn(0) = 0`, as the sliding-mode laws use it.
 #[inline]
-fn sgn(x: f64) -> f64 {
+pub(crate) fn sgn(x: f64) -> f64 {
     if x > 0.0 {
         1.0
     } else if x < 0.0 {

@@ -22,6 +22,11 @@ pub(crate) fn to_py(e: Error) -> PyErr {
     }
 }
 
+/// A `carfollow.ShapeError` with its own message (array layout problems).
+pub(crate) fn shape(msg: String) -> PyErr {
+    py::ShapeError::new_err(msg)
+}
+
 /// `Result<T, Error>` into `PyResult<T>`.
 pub(crate) trait IntoPy<T> {
     fn py(self) -> pyo3::PyResult<T>;

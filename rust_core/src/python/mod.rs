@@ -136,6 +136,16 @@ impl CoreEnv {
     }
 }
 
+/// `(obs, rewards, terminated, truncated, info, reward_terms)` of a batch call.
+type BatchResult<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+);
+
 /// Writes numpy outputs for `n` envs; returns them as Python arrays.
 struct Outputs<'py> {
     obs: Bound<'py, PyArray2<f32>>,
@@ -180,32 +190,13 @@ impl<'py> Outputs<'py> {
         }
     }
 
-    #[allow(clippy::type_complexity)]
-    fn into_tuple(
-        self,
-    ) -> (
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray2<f64>>,
-    ) {
+    fn into_tuple(self) -> BatchResult<'py> {
         (self.obs, self.rewards, self.terminated, self.truncated, self.info, self.terms)
     }
 }
 
-type BatchResult<'py> = (
-    Bound<'py, PyArray2<f32>>,
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<bool>>,
-    Bound<'py, PyArray1<bool>>,
-    Bound<'py, PyArray2<f64>>,
-    Bound<'py, PyArray2<f64>>,
-);
-
 fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(a: &'a numpy::PyReadonlyArray<'_, T, D>, name: &str) -> PyResult<&'a [T]> {
-    a.as_slice().map_err(|_| errors::to_py(Error::Shape { field: format!("{name} (not C-contiguous)"), got: 0, expected: 0 }))
+    a.as_slice().map_err(|_| errors::shape(format!("{name} must be a C-contiguous array")))
 }
 
 /// Many independent environments stepped in parallel with the GIL released. Every call returns
@@ -213,6 +204,20 @@ fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(a: &'a numpy:
 #[pyclass(module = "carfollow._core")]
 struct CoreBatch {
     batch: Batch,
+}
+
+impl CoreBatch {
+    /// Runs `f` on the batch with the GIL released, writing into fresh numpy outputs.
+    fn run<'py>(&mut self, py: Python<'py>, f: impl FnOnce(&mut Batch, BatchOut<'_>) -> crate::Result<()> + Send) -> PyResult<BatchResult<'py>> {
+        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
+        {
+            // SAFETY: fresh arrays, not yet visible to Python.
+            let o = unsafe { out.out() };
+            let batch = &mut self.batch;
+            py.detach(move || f(batch, o)).py()?;
+        }
+        Ok(out.into_tuple())
+    }
 }
 
 #[pymethods]
@@ -238,14 +243,7 @@ impl CoreBatch {
 
     /// Resets every env with its seed.
     fn reset<'py>(&mut self, py: Python<'py>, seeds: Vec<u64>) -> PyResult<BatchResult<'py>> {
-        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
-        {
-            // SAFETY: fresh arrays, not yet visible to Python.
-            let o = unsafe { out.out() };
-            let batch = &mut self.batch;
-            py.detach(move || batch.reset(&seeds, o)).py()?;
-        }
-        Ok(out.into_tuple())
+        self.run(py, move |batch, out| batch.reset(&seeds, out))
     }
 
     /// Steps every env, except those flagged in `reset`, which restart with their `seeds` entry
@@ -257,28 +255,14 @@ impl CoreBatch {
         reset: PyReadonlyArray1<'py, bool>,
         seeds: PyReadonlyArray1<'py, u64>,
     ) -> PyResult<BatchResult<'py>> {
-        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
         let (a, r, s) = (contiguous(&actions, "actions")?, contiguous(&reset, "reset")?, contiguous(&seeds, "seeds")?);
-        {
-            // SAFETY: fresh arrays, not yet visible to Python.
-            let o = unsafe { out.out() };
-            let batch = &mut self.batch;
-            py.detach(move || batch.step_or_reset(a, r, s, o)).py()?;
-        }
-        Ok(out.into_tuple())
+        self.run(py, move |batch, out| batch.step_or_reset(a, r, s, out))
     }
 
     /// Resets only the envs flagged in `mask`; the other rows hold their current values.
     fn reset_where<'py>(&mut self, py: Python<'py>, mask: PyReadonlyArray1<'py, bool>, seeds: PyReadonlyArray1<'py, u64>) -> PyResult<BatchResult<'py>> {
-        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
         let (m, s) = (contiguous(&mask, "mask")?, contiguous(&seeds, "seeds")?);
-        {
-            // SAFETY: fresh arrays, not yet visible to Python.
-            let o = unsafe { out.out() };
-            let batch = &mut self.batch;
-            py.detach(move || batch.reset_where(m, s, o)).py()?;
-        }
-        Ok(out.into_tuple())
+        self.run(py, move |batch, out| batch.reset_where(m, s, out))
     }
 
     /// The complete state of env `i`.
@@ -302,7 +286,8 @@ impl CoreBatch {
 }
 
 /// The reference sliding-mode controller acting on batches of `"estimated"` observations.
-/// Stateless itself: the per-env controller state travels in an `(n, 4)` float64 array.
+/// Stateless itself: the per-env controller state travels in an `(n, CONTROLLER_STATE_LEN)`
+/// float64 array.
 #[pyclass(module = "carfollow._core")]
 struct ReferenceController {
     cfg: Config,
@@ -354,7 +339,7 @@ impl ReferenceController {
             return Err(errors::to_py(Error::Shape { field: "trace (C-contiguous, n x 6)".into(), got: tr.len(), expected: 6 * n }));
         }
         let mut st = state.readwrite();
-        let st = st.as_slice_mut().map_err(|_| errors::to_py(Error::Shape { field: "state (not C-contiguous)".into(), got: 0, expected: 0 }))?;
+        let st = st.as_slice_mut().map_err(|_| errors::shape("state must be a C-contiguous array".into()))?;
         let mut tr = trace.map(|t| t.readwrite());
         let mut actions = vec![0f32; 2 * n];
         for i in 0..n {
