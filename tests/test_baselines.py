@@ -81,6 +81,15 @@ def test_every_algorithm_trains_and_the_evaluation_loads_the_models(tmp_path: Pa
     assert (tmp_path / "eval" / "evaluation.png").exists()
     results = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
     assert results["smc"]["LaneChange-v0"]["collisions"] == 0
+    # A saved model also runs through `carfollow simulate`, on the env it was trained with (20 Hz).
+    csv_out = tmp_path / "ppo.csv"
+    assert (
+        main(["simulate", "--env", "carfollow/LaneChange-v0", "--policy", models[0], "--out", str(csv_out), "--quiet"])
+        == 0
+    )
+    with csv_out.open() as f:
+        rows = list(csv.DictReader(f))
+    assert float(rows[1]["t"]) == pytest.approx(0.05)
 
 
 def test_ppo_learns_to_follow_better_than_random(tmp_path: Path) -> None:
