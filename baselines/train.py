@@ -43,19 +43,24 @@ from carfollow.sb3 import CarFollowSB3VecEnv
 
 ALGOS = {"ppo": PPO, "sac": SAC, "td3": TD3}
 
+#: What SAC and TD3 share: a large replay buffer, one update per collected transition.
+_OFF_POLICY: dict[str, Any] = {
+    "buffer_size": 1_000_000,
+    "learning_starts": 10_000,
+    "batch_size": 256,
+    "tau": 0.005,
+    "gamma": 0.99,
+    "train_freq": 1,
+    "gradient_steps": -1,  # as many updates as transitions collected (4 per batch step)
+}
+
 #: Per algorithm: envs in the batch and the hyperparameters given to the SB3 class.
 DEFAULTS: dict[str, dict[str, Any]] = {
     "sac": {
         "n_envs": 4,
         "hyperparameters": {
+            **_OFF_POLICY,
             "learning_rate": 3e-4,
-            "buffer_size": 1_000_000,
-            "learning_starts": 10_000,
-            "batch_size": 256,
-            "tau": 0.005,
-            "gamma": 0.99,
-            "train_freq": 1,
-            "gradient_steps": -1,  # one update per collected transition (4 per batch step)
             "ent_coef": "auto",
             "policy_kwargs": {"net_arch": [256, 256]},
         },
@@ -63,14 +68,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "td3": {
         "n_envs": 4,
         "hyperparameters": {
+            **_OFF_POLICY,
             "learning_rate": 1e-3,
-            "buffer_size": 1_000_000,
-            "learning_starts": 10_000,
-            "batch_size": 256,
-            "tau": 0.005,
-            "gamma": 0.99,
-            "train_freq": 1,
-            "gradient_steps": -1,
             "action_noise_std": 0.1,  # Gaussian exploration noise on the [-1, 1] actions
             "policy_kwargs": {"net_arch": [400, 300]},
         },

@@ -23,9 +23,12 @@ def _est_vs_true(ax: Any, ep: Episode, est: str, true: str, label: str) -> None:
     ax.legend(loc="best", fontsize=8)
 
 
-def _bounds(ax: Any, lo: float, hi: float) -> None:
-    for v in (lo, hi):
-        ax.axhline(v, color="tab:gray", ls=":", lw=1)
+def _series(ax: Any, t: np.ndarray, y: np.ndarray, ylabel: str, title: str, bounds: tuple[float, float] | None) -> None:
+    """One time series of the follower, with the paper's bounds dotted (or the zero line)."""
+    ax.plot(t, y, color="tab:orange")
+    for v in bounds or (0.0,):
+        ax.axhline(v, color="tab:gray" if bounds else "k", ls=":" if bounds else "-", lw=1 if bounds else 0.6)
+    ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
 
 
 def paper_figures(episodes: dict[str, Episode], out: Path) -> list[Path]:
@@ -68,15 +71,9 @@ def paper_figures(episodes: dict[str, Episode], out: Path) -> list[Path]:
     a[0].plot(lc.column("x_follower"), lc.column("y_follower"), color="tab:orange", label="follower")
     a[0].set(xlabel="longitudinal position (m)", ylabel="lateral position (m)", title="(a) paths")
     a[0].legend(fontsize=8)
-    a[1].plot(t, np.degrees(lc.column("steering")), color="tab:orange")
-    _bounds(a[1], -1.2, 0.8)
-    a[1].set(xlabel="time (s)", ylabel="steering angle (deg)", title="(b) steering angle")
-    a[2].plot(t, lc.column("accel"), color="tab:orange")
-    _bounds(a[2], -1.5, 1.5)
-    a[2].set(xlabel="time (s)", ylabel="acceleration (m/s^2)", title="(c) longitudinal acceleration")
-    a[3].plot(t, lc.column("spacing_error"), color="tab:orange")
-    a[3].axhline(0, color="k", lw=0.6)
-    a[3].set(xlabel="time (s)", ylabel="spacing error (m)", title="(d) spacing error")
+    _series(a[1], t, np.degrees(lc.column("steering")), "steering angle (deg)", "(b) steering angle", (-1.2, 0.8))
+    _series(a[2], t, lc.column("accel"), "acceleration (m/s^2)", "(c) longitudinal acceleration", (-1.5, 1.5))
+    _series(a[3], t, lc.column("spacing_error"), "spacing error (m)", "(d) spacing error", None)
     fig.suptitle("Fig. 4 - lane change: paths and control (dotted: the paper's bounds)")
     written.append(out / "fig4_lane_change_control.png")
     fig.savefig(written[-1], dpi=110)
@@ -89,15 +86,10 @@ def paper_figures(episodes: dict[str, Episode], out: Path) -> list[Path]:
     b[0].plot(ts, sg.column("vx_follower") * 3.6, color="tab:orange", label="follower")
     b[0].set(xlabel="time (s)", ylabel="speed (km/h)", title="(a) longitudinal speeds")
     b[0].legend(fontsize=8)
-    b[1].plot(ts, sg.column("torque"), color="tab:orange")
-    _bounds(b[1], -1500, 1500)
-    b[1].set(xlabel="time (s)", ylabel="composite torque (N m)", title="(b) composite torque")
-    b[2].plot(ts, sg.column("spacing_error"), color="tab:orange")
-    _bounds(b[2], -10, 2)
-    b[2].set(xlabel="time (s)", ylabel="spacing error (m)", title="(c) spacing error")
-    b[3].plot(ts, sg.column("accel"), color="tab:orange")
-    _bounds(b[3], -0.3 * 9.81, 0.2 * 9.81)
-    b[3].set(xlabel="time (s)", ylabel="acceleration (m/s^2)", title="(d) longitudinal acceleration")
+    _series(b[1], ts, sg.column("torque"), "composite torque (N m)", "(b) composite torque", (-1500, 1500))
+    _series(b[2], ts, sg.column("spacing_error"), "spacing error (m)", "(c) spacing error", (-10, 2))
+    accel_bounds = (-0.3 * 9.81, 0.2 * 9.81)
+    _series(b[3], ts, sg.column("accel"), "acceleration (m/s^2)", "(d) longitudinal acceleration", accel_bounds)
     _est_vs_true(b[4], sg, "dyr_dot_est", "dyr_dot_true", "dyr' (m/s)")
     b[4].set_title("(e) variation of lateral displacement")
     _est_vs_true(b[5], sg, "dxr_dot_est", "dxr_dot_true", "dxr' (m/s)")
