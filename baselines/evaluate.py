@@ -10,7 +10,8 @@ defaults; the scenarios are the same either way, and returns are per second of d
 they compare across control rates.
 
 Metrics per policy and task (mean over episodes): return; spacing-error rms [m]; max |accel|
-[m/s^2]; jerk rms [m/s^3]; min time-to-collision [s]; collisions and other failures (counts);
+[m/s^2]; jerk rms [m/s^3]; min time-to-collision over all episodes [s] (0 if any collided);
+collisions and other failures (counts);
 lateral-offset rms [m]; steering total variation per second [rad/s] (chattering); the dxr'
 observer's rms error after 3 s [m/s]. Writes ``evaluation.md``, ``evaluation.json`` and
 ``evaluation.png`` into ``--out``.
@@ -99,7 +100,7 @@ def run(spec: str, env_id: str, seeds: list[int]) -> dict[str, float]:
         "spacing_rms": float(np.mean(np.sqrt(acc["e2"] / steps))),
         "max_abs_accel": float(np.mean(max_accel)),
         "jerk_rms": float(np.mean(np.sqrt(acc["jerk2"] / steps))),
-        "min_ttc": float(np.min(min_ttc)),
+        "min_ttc": float(max(0.0, np.min(min_ttc))),  # 0: a collision
         "collisions": int(np.sum(reason == "collision")),
         "failures": int(np.sum([r not in (None, "collision") for r in reason])),
         "lateral_rms": float(np.mean(np.sqrt(acc["lat2"] / steps))),
@@ -151,6 +152,8 @@ def plot(results: dict[str, dict[str, dict[str, float]]], path: Path) -> None:
             ax.bar(np.arange(len(by_task)) + j * width, vals, width, label=p)
         ax.set_xticks(np.arange(len(by_task)) + width * (len(policies) - 1) / 2, [t.split()[0] for t in by_task])
         ax.set_title(METRICS[k])
+        if k != "return":
+            ax.set_yscale("log")  # the random policy is orders of magnitude off
     axes[0].legend(fontsize=8)
     fig.savefig(path, dpi=110)
 

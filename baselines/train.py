@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
@@ -151,8 +152,24 @@ def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | Non
     return ALGOS[s["algo"]]("MlpPolicy", env, seed=seed, verbose=0, tensorboard_log=tensorboard, device="cpu", **hp)
 
 
-def learning_curve(out: Path) -> None:
-    """``evaluations.npz`` (written by the evaluation callback) as CSV and PNG."""
+def reference_return(env_id: str, episodes: int) -> float:
+    """The sliding-mode reference's mean return on the evaluation episodes (at its own, default
+    rates: returns are per second of driving, so they compare)."""
+    vec = carfollow.CarFollowVectorEnv(num_envs=episodes, scenario=gym.spec(env_id).kwargs["scenario"])
+    policy = carfollow.SlidingModePolicy(vec)
+    obs, _ = vec.reset(seed=[EVAL_SEED + i for i in range(episodes)])
+    total, active, state = np.zeros(episodes), np.ones(episodes, bool), None
+    while active.any():
+        action, state = policy.predict(obs, state=state)
+        obs, reward, terminated, truncated, _ = vec.step(action)
+        total[active] += reward[active]
+        active &= ~(terminated | truncated)
+    return float(total.mean())
+
+
+def learning_curve(out: Path, reference: float | None = None) -> None:
+    """``evaluations.npz`` (written by the evaluation callback) as CSV and PNG, with the
+    reference controller's return on the same episodes as a dashed line."""
     path = out / "evaluations.npz"
     if not path.exists():
         return
@@ -170,6 +187,9 @@ def learning_curve(out: Path) -> None:
     m, sd = returns.mean(axis=1), returns.std(axis=1)
     ax.plot(steps, m, color="tab:blue")
     ax.fill_between(steps, m - sd, m + sd, color="tab:blue", alpha=0.2)
+    if reference is not None:
+        ax.axhline(reference, color="tab:red", ls="--", label=f"sliding-mode reference ({reference:.1f})")
+        ax.legend(loc="lower right", fontsize=8)
     ax.set(xlabel="environment steps", ylabel="evaluation return (s of good driving)", title=out.name)
     fig.savefig(out / "learning_curve.png", dpi=110)
 
@@ -209,6 +229,7 @@ def train(
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks), progress_bar=progress)
     elapsed = time.time() - t0
     model.save(out / "model.zip")
+    reference = reference_return(s["env"], min(eval_episodes, 8))
     meta = {
         "algo": s["algo"],
         "env_id": s["env"],
@@ -220,9 +241,10 @@ def train(
         "train_seconds": round(elapsed, 1),
         "carfollow_version": carfollow.__version__,
         "config": env.venv.venv.config,
+        "reference_return_on_eval_episodes": reference,
     }
     (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
-    learning_curve(out)
+    learning_curve(out, reference)
     return out / "model.zip"
 
 
