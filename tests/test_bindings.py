@@ -49,6 +49,16 @@ def test_bad_configurations_raise_config_errors_naming_the_field(config: dict, m
     assert isinstance(err.value, ValueError) and isinstance(err.value, carfollow.CarfollowError)
 
 
+def test_the_env_takes_every_configuration_section_by_name() -> None:
+    import inspect
+
+    from carfollow.env import SECTIONS
+
+    params = inspect.signature(CarFollowEnv.__init__).parameters
+    assert set(SECTIONS) | {"scenario", "observation"} == set(carfollow.default_config())
+    assert set(SECTIONS) <= set(params), set(SECTIONS) - set(params)
+
+
 def test_error_tree() -> None:
     assert issubclass(carfollow.ActionError, ValueError)
     assert issubclass(carfollow.ShapeError, ValueError)

@@ -17,18 +17,7 @@ if TYPE_CHECKING:
 __all__ = ["CarFollowEnv", "as_action", "config_dict", "episode_seed", "episode_steps", "make"]
 
 #: Sections of the configuration, each a dict of overrides (see ``carfollow.default_config()``).
-SECTIONS = (
-    "random",
-    "timing",
-    "vehicle",
-    "road",
-    "sensors",
-    "observer",
-    "spacing",
-    "controller",
-    "reward",
-    "termination",
-)
+SECTIONS = tuple(k for k in _core.default_config() if k not in ("scenario", "observation"))
 
 
 def config_dict(scenario: str, observation: str, sections: dict[str, Any]) -> dict[str, Any]:
@@ -110,9 +99,9 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     | 11  | lateral_offset_rate_est   | m/s   | 2     | observer estimate of the lateral offset's rate       |
     | 12  | relative_heading_rate_est | rad/s | 0.2   | observer estimate of the relative heading's rate     |
     | 13  | yaw_rate_leader_est       | rad/s | 0.5   | leader yaw rate from the observer and the gyro       |
-    | 14  | dxr_observer_converged    | 1     | 1     | 1 once the gap observer has converged                |
-    | 15  | dyr_observer_converged    | 1     | 1     | 1 once the lateral observer has converged            |
-    | 16  | psi_r_observer_converged  | 1     | 1     | 1 once the heading observer has converged            |
+    | 14  | dxr_observer_converged    | 1     | 1     | 1 while the gap observer is converged               |
+    | 15  | dyr_observer_converged    | 1     | 1     | 1 while the lateral observer is converged           |
+    | 16  | psi_r_observer_converged  | 1     | 1     | 1 while the heading observer is converged           |
 
     ``observation="full"`` (n = 16) replaces entries 0-7 by their true, noise-free values and
     10-15 by the true ``gap_rate``, ``lateral_offset_rate``, ``relative_heading_rate``,
