@@ -38,13 +38,14 @@ def episode_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63 - 1, dtype=np.int64))
 
 
-def as_action(action: Any) -> np.ndarray:
-    """``action`` as a float64 array of shape (2,), with clear errors otherwise."""
+def as_action(action: Any, shape: tuple[int, ...] = (2,)) -> np.ndarray:
+    """``action`` (``[torque, steering]``, or rows of them) as a real array of ``shape``, with
+    clear errors otherwise."""
     a = action if isinstance(action, np.ndarray) else np.asarray(action)
     if a.dtype.kind not in "fiu":
-        raise TypeError(f"action must be real numbers, got dtype {a.dtype}")
-    if a.shape != (2,):
-        raise ShapeError(f"action has shape {a.shape}, expected (2,): [torque, steering] in [-1, 1]")
+        raise TypeError(f"actions must be real numbers, got dtype {a.dtype}")
+    if a.shape != shape:
+        raise ShapeError(f"action has shape {a.shape}, expected {shape}: [torque, steering] in [-1, 1]")
     return a
 
 

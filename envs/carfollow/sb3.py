@@ -10,7 +10,6 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from carfollow import _core
-from carfollow.env import episode_steps
 from carfollow.errors import ConfigError
 from carfollow.vector import REASONS, TERMINATION_CODE, Batch
 
@@ -114,7 +113,3 @@ class CarFollowSB3VecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [None for _ in range(self.num_envs)]
-
-    def episode_steps(self) -> int:
-        """Control steps in a full episode of the configured scenario."""
-        return episode_steps(self._b.core.get_state(0)["sim"]["scenario"]["duration"], self.config)

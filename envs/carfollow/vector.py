@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from carfollow import _core
-from carfollow.env import SECTIONS, config_dict, episode_seed
+from carfollow.env import SECTIONS, as_action, config_dict, episode_seed
 from carfollow.errors import ConfigError, ShapeError
 
 __all__ = ["Batch", "CarFollowVectorEnv", "REASONS", "TERMINATION_CODE", "info_dict"]
@@ -88,12 +88,7 @@ class Batch:
         return obs, info, terms
 
     def actions(self, actions: Any) -> np.ndarray:
-        a = np.asarray(actions)
-        if a.dtype.kind not in "fiu":
-            raise TypeError(f"actions must be real numbers, got dtype {a.dtype}")
-        if a.shape != (self.n, 2):
-            raise ShapeError(f"actions have shape {a.shape}, expected ({self.n}, 2)")
-        return np.ascontiguousarray(a, dtype=np.float64)
+        return np.ascontiguousarray(as_action(actions, (self.n, 2)), dtype=np.float64)
 
     def time_limit(self, truncated: np.ndarray, reset: np.ndarray) -> np.ndarray:
         """Counts the step and truncates at ``max_episode_steps`` (as ``TimeLimit`` does)."""
