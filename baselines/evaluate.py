@@ -22,14 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import carfollow
 from carfollow import _core
-from carfollow.policies import make_policy
+from carfollow.policies import make_policy, model_env_kwargs
 
 SEED0 = 10_000
 TASKS = {
@@ -52,19 +51,12 @@ METRICS = {
 _F = {name: i for i, name in enumerate(_core.INFO_FIELDS)}
 
 
-def env_kwargs_for(spec: str) -> dict[str, Any]:
-    """The configuration a policy acts in: a saved model's training env kwargs, else defaults."""
-    sidecar = Path(spec).with_suffix(".json")
-    if spec.endswith(".zip") and sidecar.exists():
-        kwargs: dict[str, Any] = json.loads(sidecar.read_text()).get("env_kwargs", {})
-        return kwargs
-    return {}
-
-
 def run(spec: str, env_id: str, seeds: list[int]) -> dict[str, float]:
     """Runs one episode per seed, in parallel in the native vector env; the metrics' means."""
     n = len(seeds)
-    vec = carfollow.CarFollowVectorEnv(num_envs=n, scenario=gym.spec(env_id).kwargs["scenario"], **env_kwargs_for(spec))
+    vec = carfollow.CarFollowVectorEnv(
+        num_envs=n, scenario=gym.spec(env_id).kwargs["scenario"], **model_env_kwargs(spec)
+    )
     policy = make_policy(spec, vec)
     obs, info = vec.reset(seed=seeds)
     dt = 1.0 / vec.config["timing"]["control_hz"]

@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
+import evaluate  # the sibling script: one way of running episodes and scoring them
 import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
@@ -155,16 +155,7 @@ def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | Non
 def reference_return(env_id: str, episodes: int) -> float:
     """The sliding-mode reference's mean return on the evaluation episodes (at its own, default
     rates: returns are per second of driving, so they compare)."""
-    vec = carfollow.CarFollowVectorEnv(num_envs=episodes, scenario=gym.spec(env_id).kwargs["scenario"])
-    policy = carfollow.SlidingModePolicy(vec)
-    obs, _ = vec.reset(seed=[EVAL_SEED + i for i in range(episodes)])
-    total, active, state = np.zeros(episodes), np.ones(episodes, bool), None
-    while active.any():
-        action, state = policy.predict(obs, state=state)
-        obs, reward, terminated, truncated, _ = vec.step(action)
-        total[active] += reward[active]
-        active &= ~(terminated | truncated)
-    return float(total.mean())
+    return evaluate.run("smc", env_id, [EVAL_SEED + i for i in range(episodes)])["return"]
 
 
 def learning_curve(out: Path, reference: float | None = None) -> None:

@@ -12,6 +12,7 @@ __all__ = [
     "REWARD_TERMS",
     "SCENARIOS",
     "TERMINATION_REASONS",
+    "TRACE_FIELDS",
     "ClassicalController",
     "CoreBatch",
     "CoreEnv",
@@ -25,6 +26,7 @@ __all__ = [
 
 INFO_FIELDS: list[str]
 REWARD_TERMS: list[str]
+TRACE_FIELDS: list[str]
 TERMINATION_REASONS: list[str]
 SCENARIOS: list[str]
 OBS_BOUND: float

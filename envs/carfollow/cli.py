@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 import carfollow
 from carfollow import _core
-from carfollow.policies import TRACE_FIELDS, SlidingModePolicy, make_policy
+from carfollow.policies import TRACE_FIELDS, SlidingModePolicy, make_policy, model_env_kwargs
 
 __all__ = ["Episode", "main", "reproduce", "run_episode"]
 
@@ -158,15 +158,6 @@ def metrics_markdown(metrics: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _env_for(spec: str, env_id: str) -> gym.Env[Any, Any]:
-    """The env a policy runs on: a saved model's training configuration if it has one."""
-    sidecar = Path(spec).with_suffix(".json")
-    kwargs: dict[str, Any] = {}
-    if spec.endswith(".zip") and sidecar.exists():
-        kwargs = json.loads(sidecar.read_text()).get("env_kwargs", {})
-    return carfollow.make(env_id, **kwargs)
-
-
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     metrics = reproduce(args.out, progress=not args.quiet)
     failed = [(s, c["name"]) for s, m in metrics.items() for c in m["checks"] if not c["pass"]]
@@ -179,7 +170,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    env = _env_for(args.policy, args.env)
+    env = carfollow.make(args.env, **model_env_kwargs(args.policy))
     policy = make_policy(args.policy, env, seed=args.seed)
     ep = run_episode(env, policy, seed=args.seed, progress=None if args.quiet else args.env)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -20,10 +20,22 @@ __all__ = [
     "env_config",
     "load_model",
     "make_policy",
+    "model_env_kwargs",
 ]
 
 #: The reference controller's internal signals kept in ``SlidingModePolicy.last_trace``.
-TRACE_FIELDS = ("s_long", "s_lat", "z_long", "z_lat", "sigma", "accel_cmd")
+TRACE_FIELDS = tuple(_core.TRACE_FIELDS)
+
+
+def _as_batch(observation: Any) -> tuple[np.ndarray, bool]:
+    """A C-contiguous float32 ``(n, d)`` batch from one observation or a batch; and whether it
+    was a single one."""
+    obs = np.asarray(observation, dtype=np.float32)
+    single = obs.ndim == 1
+    batch = np.ascontiguousarray(obs[None, :] if single else obs)
+    if batch.ndim != 2:
+        raise ShapeError(f"observation has shape {np.shape(observation)}, expected (d,) or (n, d)")
+    return batch, single
 
 
 def env_config(env: Any) -> dict[str, Any]:
@@ -86,13 +98,7 @@ class SlidingModePolicy:
         """Actions for one observation ``(17,)`` or a batch ``(n, 17)``; returns
         ``(actions, state)``. The controller is deterministic: ``deterministic`` is accepted
         for SB3 compatibility and has no effect."""
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.ndim == 1
-        if single:
-            obs = obs[None, :]
-        if obs.ndim != 2:
-            raise ShapeError(f"observation has shape {np.shape(observation)}, expected (17,) or (n, 17)")
-        obs = np.ascontiguousarray(obs)
+        obs, single = _as_batch(observation)
         n = obs.shape[0]
         if state is not None:
             st = np.array(state, dtype=np.float64, order="C", copy=True)
@@ -126,11 +132,7 @@ class _Stateless:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.ndim == 1
-        batch = np.ascontiguousarray(obs[None, :] if single else obs)
-        if batch.ndim != 2:
-            raise ShapeError(f"observation has shape {np.shape(observation)}, expected (d,) or (n, d)")
+        batch, single = _as_batch(observation)
         actions = self._act(batch)
         return (actions[0] if single else actions), None
 
@@ -172,6 +174,19 @@ class RandomPolicy(_Stateless):
 
 #: Policy names for :func:`make_policy`, besides paths to saved stable-baselines3 models.
 POLICIES = {"smc": SlidingModePolicy, "idm": IDMPolicy, "pd": HeadwayPDPolicy, "random": RandomPolicy}
+
+
+def model_env_kwargs(spec: str) -> dict[str, Any]:
+    """The env kwargs a policy acts in: a saved model's training ones (its ``model.json``
+    sidecar), else none (the defaults)."""
+    import json
+    from pathlib import Path
+
+    sidecar = Path(spec).with_suffix(".json")
+    if spec.endswith(".zip") and sidecar.exists():
+        kwargs: dict[str, Any] = json.loads(sidecar.read_text()).get("env_kwargs", {})
+        return kwargs
+    return {}
 
 
 def load_model(path: str) -> Any:

@@ -202,6 +202,16 @@ impl ControllerState {
 /// Time constant of the low-pass on the leader's differentiated speed [s].
 const LEADER_ACCEL_TAU: f64 = 0.1;
 
+impl ControllerTrace {
+    /// Names, in the order of [`ControllerTrace::values`].
+    pub const NAMES: [&'static str; 6] = ["s_long", "s_lat", "z_long", "z_lat", "sigma", "accel_cmd"];
+
+    /// The signals in the order of [`ControllerTrace::NAMES`].
+    pub fn values(&self) -> [f64; 6] {
+        [self.s_long, self.s_lat, self.z_long, self.z_lat, self.sigma, self.accel_cmd]
+    }
+}
+
 /// The controller's state across control steps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SlidingModeController {
@@ -258,7 +268,8 @@ impl SlidingModeController {
 
     /// The rates the controller uses: converged observer estimates, else eq. (5) from the
     /// measured speeds with the leader yaw rate taken as its estimate once converged, else 0.
-    fn rates(&self, input: &ControllerInput) -> (RelativeRates, f64) {
+    /// Also returns the relative state and motion it read, for eq. (7).
+    fn rates(&self, input: &ControllerInput) -> (Relative, PairMotion, RelativeRates) {
         let (m, e) = (&input.meas, &input.est);
         let [dxr_ok, dyr_ok, psi_ok] = e.converged;
         let rl = if psi_ok { e.yaw_rate_leader } else { 0.0 };
@@ -270,14 +281,14 @@ impl SlidingModeController {
             dyr: if dyr_ok { e.dyr_dot } else { kin.dyr },
             psi_r: if psi_ok { e.psi_r_dot } else { kin.psi_r },
         };
-        (d, rl)
+        (rel, motion, d)
     }
 
     /// One control step: the command to hold until the next.
     pub fn step(&mut self, input: &ControllerInput) -> Command {
         let (p, veh) = (self.params, self.vehicle);
         let m = &input.meas;
-        let (d, rl) = self.rates(input);
+        let (rel, motion, d) = self.rates(input);
         let c = Canonical::at(m.vxs, m.vys, m.rs, &veh);
         let h = self.spacing.time_headway;
 
@@ -310,8 +321,6 @@ impl SlidingModeController {
             self.st.integral += sigma * self.dt;
         }
         let s_lat = sigma_dot + p.k1 * sigma + p.k2 * self.st.integral;
-        let rel = Relative { dxr: m.dxr, dyr: m.dyr, psi_r: m.psi_r };
-        let motion = PairMotion { vxl: m.vxl, rl, vxs: m.vxs, vys: m.vys, rs: m.rs, ..Default::default() };
         let so = second_order(&rel, &d, &motion, &c, &veh);
         let g_lat = so.a1 + p.lambda * so.ap + p.k1 * sigma_dot + p.k2 * sigma + so.b1 * torque;
         let b_lat = so.c1 + p.lambda * so.cp;

@@ -79,25 +79,24 @@ const FULL_EXTRA: [Feature; 6] = [
 ];
 
 impl ObservationMode {
-    /// The features of this mode, in order.
-    pub fn features(self) -> Vec<Feature> {
-        let extra: &[Feature] = match self {
+    /// The features after the common ten, which depend on the mode.
+    fn extra(self) -> &'static [Feature] {
+        match self {
             Self::Estimated => &ESTIMATED_EXTRA,
             Self::Measured => &[],
             Self::Full => &FULL_EXTRA,
-        };
-        COMMON.iter().chain(extra).copied().collect()
+        }
+    }
+
+    /// The features of this mode, in order.
+    pub fn features(self) -> Vec<Feature> {
+        COMMON.iter().chain(self.extra()).copied().collect()
     }
 
     /// Length of the observation vector.
     #[allow(clippy::len_without_is_empty)] // a mode, not a container
     pub fn len(self) -> usize {
-        COMMON.len()
-            + match self {
-                Self::Estimated => ESTIMATED_EXTRA.len(),
-                Self::Measured => 0,
-                Self::Full => FULL_EXTRA.len(),
-            }
+        COMMON.len() + self.extra().len()
     }
 }
 
@@ -475,12 +474,7 @@ impl Task {
             }
             ObservationMode::Measured => {}
         }
-        let feats = COMMON.iter().chain(match mode {
-            ObservationMode::Estimated => &ESTIMATED_EXTRA[..],
-            ObservationMode::Measured => &[][..],
-            ObservationMode::Full => &FULL_EXTRA[..],
-        });
-        for ((o, x), f) in out.iter_mut().zip(v).zip(feats) {
+        for ((o, x), f) in out.iter_mut().zip(v).zip(COMMON.iter().chain(mode.extra())) {
             let s = x / f.scale;
             *o = if s.is_finite() { s.clamp(-OBS_BOUND, OBS_BOUND) as f32 } else { 0.0 };
         }
@@ -562,13 +556,8 @@ fn unscale(obs: &[f32], cfg: &Config) -> Result<[f64; OBS_MAX]> {
     if obs.len() != mode.len() {
         return Err(Error::Shape { field: "observation".into(), got: obs.len(), expected: mode.len() });
     }
-    let extra: &[Feature] = match mode {
-        ObservationMode::Estimated => &ESTIMATED_EXTRA,
-        ObservationMode::Measured => &[],
-        ObservationMode::Full => &FULL_EXTRA,
-    };
     let mut v = [0.0f64; OBS_MAX];
-    for ((x, &o), f) in v.iter_mut().zip(obs).zip(COMMON.iter().chain(extra)) {
+    for ((x, &o), f) in v.iter_mut().zip(obs).zip(COMMON.iter().chain(mode.extra())) {
         if !o.is_finite() {
             return Err(Error::NonFiniteAction { field: format!("observation ({})", f.name), value: o as f64 });
         }
@@ -580,8 +569,12 @@ fn unscale(obs: &[f32], cfg: &Config) -> Result<[f64; OBS_MAX]> {
 /// The sensor readings in an observation of any mode (entries 0-7; in `"full"` mode they are
 /// the true values). The follower's heading `psi_s` is not observed and is 0.
 pub fn decode_measurement(obs: &[f32], cfg: &Config) -> Result<Measurement> {
-    let v = unscale(obs, cfg)?;
-    Ok(Measurement { vxl: v[4], vxs: v[5], psi_s: 0.0, rs: v[7], vys: v[6], dxr: -v[0], dyr: v[2], psi_r: v[3] })
+    Ok(measurement_of(&unscale(obs, cfg)?))
+}
+
+/// The sensor readings among unscaled entries 0-7.
+fn measurement_of(v: &[f64; OBS_MAX]) -> Measurement {
+    Measurement { vxl: v[4], vxs: v[5], psi_s: 0.0, rs: v[7], vys: v[6], dxr: -v[0], dyr: v[2], psi_r: v[3] }
 }
 
 /// Reads a controller's input back from an `"estimated"` observation (the inverse of
@@ -591,8 +584,8 @@ pub fn decode_estimated(obs: &[f32], cfg: &Config) -> Result<ControllerInput> {
     if cfg.observation != ObservationMode::Estimated {
         return Err(crate::error::inconsistent("", "observation", "the reference controller acts on the \"estimated\" observation"));
     }
-    let meas = decode_measurement(obs, cfg)?;
     let v = unscale(obs, cfg)?;
+    let meas = measurement_of(&v);
     let est = Estimates {
         dxr_dot: -v[10],
         dyr_dot: v[11],

@@ -12,7 +12,7 @@ use pythonize::{Depythonizer, pythonize};
 use self::errors::IntoPy;
 use crate::batch::{Batch, BatchOut, TERMS_LEN};
 use crate::config::{Config, deserialize};
-use crate::controller::{CONTROLLER_STATE_LEN, ControllerState, SlidingModeController};
+use crate::controller::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
 use crate::error::Error;
 use crate::paper::{Trace, check};
 use crate::reward::RewardTerms;
@@ -312,9 +312,9 @@ impl ReferenceController {
     }
 
     /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32; updates `state`
-    /// `(n, 6)` in place, first resetting the rows where `episode_start` is set. If `trace` (an
-    /// `(n, 6)` float64 array) is given, it receives the controller's internal signals
-    /// `[S_long, S_lat, z_long, z_lat, sigma, accel_cmd]`.
+    /// `(n, CONTROLLER_STATE_LEN)` in place, first resetting the rows where `episode_start` is
+    /// set. If `trace` (an `(n, len(TRACE_FIELDS))` float64 array) is given, it receives the
+    /// controller's internal signals, in `TRACE_FIELDS` order.
     #[pyo3(signature = (obs, state, episode_start, trace = None))]
     fn act<'py>(
         &self,
@@ -333,10 +333,11 @@ impl ReferenceController {
         }
         let o = contiguous(&obs, "obs")?;
         let starts = contiguous(&episode_start, "episode_start")?;
+        let k_tr = ControllerTrace::NAMES.len();
         if let Some(tr) = trace
-            && (tr.shape() != [n, 6] || !tr.is_c_contiguous())
+            && (tr.shape() != [n, k_tr] || !tr.is_c_contiguous())
         {
-            return Err(errors::to_py(Error::Shape { field: "trace (C-contiguous, n x 6)".into(), got: tr.len(), expected: 6 * n }));
+            return Err(errors::shape(format!("trace must be a C-contiguous ({n}, {k_tr}) array")));
         }
         let mut st = state.readwrite();
         let st = st.as_slice_mut().map_err(|_| errors::shape("state must be a C-contiguous array".into()))?;
@@ -353,9 +354,8 @@ impl ReferenceController {
             let a = task::command_to_action(ctl.step(&input), &self.cfg.vehicle);
             row.copy_from_slice(&ctl.state().to_array());
             if let Some(tr) = tr.as_mut() {
-                let t = ctl.trace();
                 let out = tr.as_slice_mut().expect("checked contiguous");
-                out[6 * i..6 * i + 6].copy_from_slice(&[t.s_long, t.s_lat, t.z_long, t.z_lat, t.sigma, t.accel_cmd]);
+                out[k_tr * i..k_tr * (i + 1)].copy_from_slice(&ctl.trace().values());
             }
             actions[2 * i] = a[0] as f32;
             actions[2 * i + 1] = a[1] as f32;
@@ -449,6 +449,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(paper_check, m)?)?;
     m.add("INFO_FIELDS", PyList::new(py, INFO_FIELDS)?)?;
     m.add("REWARD_TERMS", PyList::new(py, RewardTerms::NAMES)?)?;
+    m.add("TRACE_FIELDS", PyList::new(py, ControllerTrace::NAMES)?)?;
     m.add("TERMINATION_REASONS", PyList::new(py, TerminationReason::ALL.iter().map(|r| r.name()))?)?;
     m.add("SCENARIOS", PyList::new(py, ScenarioName::ALL)?)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
