@@ -15,8 +15,8 @@ from carfollow.env import CarFollowEnv
 def test_default_config_round_trips_and_names_every_section() -> None:
     cfg = carfollow.default_config()
     assert set(cfg) == {
-        "scenario", "random", "timing", "vehicle", "road", "sensors", "observer",
-        "spacing", "controller", "reward", "termination", "observation",
+        "scenario", "random", "timing", "vehicle", "road", "sensors", "actuators", "observer",
+        "spacing", "controller", "reward", "termination", "randomize", "observation",
     }  # fmt: skip
     assert carfollow.validate_config(cfg) == cfg
     assert cfg["vehicle"]["mass"] == 1500.0 and cfg["timing"] == {"physics_hz": 1000.0, "control_hz": 100.0}
@@ -40,6 +40,38 @@ def test_default_config_round_trips_and_names_every_section() -> None:
         ({"random": {"initial_gap": [50, 10]}}, "random.initial_gap: lower bound 50 exceeds upper bound 10"),
         ({"controller": {"long_gain_max": 0.1}}, "controller.long_gain_max: must exceed long_gain_min"),
         ({"road": {"lanes": 1}}, "the lane change needs at least 2 lanes"),
+        # Robustness options: every value out of its range, named with its allowed range.
+        (
+            {"vehicle": {"tire_model": "pacejka"}, "road": {"friction": 0}},
+            "road.friction = 0 is out of range; allowed: (0, 1.5]",
+        ),
+        ({"vehicle": {"tire_model": "fiala"}, "road": {"friction": 1.6}}, "road.friction = 1.6 is out of range"),
+        ({"road": {"surface": "mud"}}, "unknown variant `mud`, expected one of `dry`, `wet`, `snow`, `ice`"),
+        ({"vehicle": {"tire_model": "brush"}}, "unknown variant `brush`, expected one of `linear`, `fiala`, `pacejka`"),
+        ({"road": {"surface": "ice"}}, 'road.surface: has no effect with vehicle.tire_model = "linear"'),
+        ({"vehicle": {"cg_height": 0.5}}, "vehicle.cg_height: has no effect with vehicle.tire_model"),
+        ({"actuators": {"torque_lag": -0.2}}, "actuators.torque_lag = -0.2 is out of range; allowed: [0, 5]"),
+        ({"actuators": {"dead_time": 1.5}}, "actuators.dead_time = 1.5 is out of range; allowed: [0, 1]"),
+        ({"actuators": {"steering_rate_max": 0}}, "actuators.steering_rate_max = 0 is out of range"),
+        ({"sensors": {"camera": {"delay": -0.01}}}, "sensors.camera.delay = -0.01 is out of range; allowed: [0, 1]"),
+        ({"sensors": {"lidar": {"delay": 1.2}}}, "sensors.lidar.delay = 1.2 is out of range; allowed: [0, 1]"),
+        ({"sensors": {"lidar": {"dropout": 1.0}}}, "sensors.lidar.dropout = 1 is out of range; allowed: [0, 1)"),
+        ({"randomize": {"mass": [2000, 1000]}}, "randomize.mass: low 2000 exceeds high 1000"),
+        ({"randomize": {"mass": [10, 1000]}}, "randomize.mass[0] = 10 is out of range; allowed: [50, 100000]"),
+        (
+            {"vehicle": {"tire_model": "fiala"}, "randomize": {"friction": [0.2, 2.0]}},
+            "randomize.friction[1] = 2 is out of range; allowed: (0, 1.5]",
+        ),
+        ({"randomize": {"surfaces": ["wet"]}}, "randomize.surfaces: has no effect with vehicle.tire_model"),
+        ({"randomize": {"surfaces": ["slush"]}}, "unknown variant `slush`"),
+        ({"randomize": {"sensor_delay": [0, 1.5]}}, "randomize.sensor_delay[1] = 1.5 is out of range; allowed: [0, 1]"),
+        ({"randomize": {"torque_lag": [-1, 0.2]}}, "randomize.torque_lag[0] = -1 is out of range"),
+        (
+            {"randomize": {"cornering_front": [40000, 900000]}, "timing": {"physics_hz": 200, "control_hz": 20}},
+            "timing.physics_hz: 200 Hz is too slow for the stiffest tires that randomize draws",
+        ),
+        ({"controller": {"model": {"mass": -1}}}, "controller.model.mass = -1 is out of range"),
+        ({"controller": {"model": {"weight": 1}}}, "unknown field `weight`"),
     ],
 )
 def test_bad_configurations_raise_config_errors_naming_the_field(config: dict, message: str) -> None:

@@ -19,30 +19,73 @@ from carfollow import _core
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-valid_config = st.fixed_dictionaries(
-    {
-        "scenario": st.sampled_from(["lane_change", "stop_and_go", "random"]),
-        "observation": st.sampled_from(["estimated", "measured", "full"]),
-        "timing": st.sampled_from(
-            [
-                {"physics_hz": 1000, "control_hz": 100},
-                {"physics_hz": 500, "control_hz": 50},
-                {"physics_hz": 200, "control_hz": 20},
-            ]
-        ),
-        "vehicle": st.fixed_dictionaries(
-            {
-                "mass": st.floats(600, 4000),
-                "cornering_front": st.floats(2000, 60000),
-                "cornering_rear": st.floats(2000, 60000),
-            }
-        ),
-        "sensors": st.fixed_dictionaries(
-            {"lidar": st.fixed_dictionaries({"noise_std": st.floats(0, 0.5), "rate_hz": st.sampled_from([0, 10, 25])})}
-        ),
-        "random": st.fixed_dictionaries({"initial_gap": st.sampled_from([[1, 3], [15, 50]])}),
-    }
+_tires = st.one_of(
+    st.fixed_dictionaries({"vehicle": st.just({"tire_model": "linear"}), "road": st.just({})}),
+    st.fixed_dictionaries(
+        {
+            "vehicle": st.fixed_dictionaries(
+                {"tire_model": st.sampled_from(["fiala", "pacejka"]), "cg_height": st.floats(0, 1)}
+            ),
+            "road": st.fixed_dictionaries(
+                {"surface": st.sampled_from(carfollow.SURFACES)}, optional={"friction": st.floats(0.05, 1.5)}
+            ),
+        }
+    ),
 )
+_ranges = st.tuples(st.floats(0, 1), st.floats(0, 1)).map(sorted)
+
+
+@st.composite
+def valid_config(draw: st.DrawFn) -> dict:
+    tires = draw(_tires)
+    friction_tires = tires["vehicle"]["tire_model"] != "linear"
+    vehicle = {
+        **tires["vehicle"],
+        "mass": draw(st.floats(600, 4000)),
+        "cornering_front": draw(st.floats(2000, 60000)),
+        "cornering_rear": draw(st.floats(2000, 60000)),
+    }
+    lidar = {"noise_std": draw(st.floats(0, 0.5)), "rate_hz": draw(st.sampled_from([0, 10, 25]))}
+    lidar |= {"delay": draw(st.floats(0, 0.3)), "dropout": draw(st.floats(0, 0.95))}
+    lag = draw(_ranges)
+    randomize = draw(
+        st.fixed_dictionaries(
+            {},
+            optional={
+                "mass": st.just([900, 2500]),
+                "sensor_delay": _ranges.map(lambda r: [0.2 * r[0], 0.2 * r[1]]),
+                "torque_lag": st.just([0.5 * lag[0], 0.5 * lag[1]]),
+                "sensor_noise_scale": st.just([0, 3]),
+                **({"surfaces": st.lists(st.sampled_from(carfollow.SURFACES), min_size=1)} if friction_tires else {}),
+            },
+        )
+    )
+    return {
+        "scenario": draw(st.sampled_from(["lane_change", "stop_and_go", "random"])),
+        "observation": draw(st.sampled_from(["estimated", "measured", "full"])),
+        "timing": draw(
+            st.sampled_from(
+                [
+                    {"physics_hz": 1000, "control_hz": 100},
+                    {"physics_hz": 500, "control_hz": 50},
+                    {"physics_hz": 200, "control_hz": 20},
+                ]
+            )
+        ),
+        "vehicle": vehicle,
+        "road": tires["road"],
+        "sensors": {"lidar": lidar, "camera": {"delay": draw(st.floats(0, 0.2))}},
+        "actuators": draw(
+            st.fixed_dictionaries(
+                {"torque_lag": st.floats(0, 0.6), "steering_lag": st.floats(0, 0.2), "dead_time": st.floats(0, 0.1)},
+                optional={"steering_rate_max": st.floats(0.05, 2)},
+            )
+        ),
+        "randomize": randomize,
+        "random": {"initial_gap": draw(st.sampled_from([[1, 3], [15, 50]]))},
+    }
+
+
 actions = st.lists(
     st.tuples(st.floats(-5, 5, allow_nan=False), st.floats(-5, 5, allow_nan=False)), min_size=1, max_size=300
 )
@@ -55,7 +98,7 @@ def _make(cfg: dict) -> gym.Env:
 
 
 @SETTINGS
-@given(cfg=valid_config, seed=st.integers(0, 2**32), acts=actions)
+@given(cfg=valid_config(), seed=st.integers(0, 2**32), acts=actions)
 def test_valid_configs_and_actions_keep_observations_in_their_space(cfg: dict, seed: int, acts: list) -> None:
     env = _make(cfg)
     obs, _ = env.reset(seed=seed)
@@ -72,7 +115,7 @@ def test_valid_configs_and_actions_keep_observations_in_their_space(cfg: dict, s
 
 
 @SETTINGS
-@given(cfg=valid_config, n=st.integers(1, 6), steps=st.integers(1, 200), seed=st.integers(0, 2**32))
+@given(cfg=valid_config(), n=st.integers(1, 6), steps=st.integers(1, 200), seed=st.integers(0, 2**32))
 def test_native_vector_env_keeps_observations_in_its_space(cfg: dict, n: int, steps: int, seed: int) -> None:
     vec = carfollow.CarFollowVectorEnv(num_envs=n, **cfg)
     obs, _ = vec.reset(seed=seed)
@@ -87,7 +130,20 @@ bad_value = st.sampled_from([math.nan, math.inf, -math.inf, -1e12, 1e12, "fast",
 
 @SETTINGS
 @given(
-    section=st.sampled_from(["vehicle", "timing", "sensors", "observer", "controller", "reward", "random", "road"]),
+    section=st.sampled_from(
+        [
+            "vehicle",
+            "timing",
+            "sensors",
+            "actuators",
+            "observer",
+            "controller",
+            "reward",
+            "random",
+            "road",
+            "randomize",
+        ]
+    ),
     value=bad_value,
     data=st.data(),
 )

@@ -6,9 +6,12 @@ Importing the package registers ``carfollow/LaneChange-v0``, ``carfollow/StopAnd
 
 from carfollow._core import (
     INFO_FIELDS,
+    PARAM_FIELDS,
     REWARD_TERMS,
     SCENARIOS,
+    SURFACES,
     TERMINATION_REASONS,
+    TIRE_MODELS,
     __version__,
     default_config,
     features,
@@ -35,9 +38,12 @@ def __getattr__(name: str) -> object:
 __all__ = [
     "ENV_IDS",
     "INFO_FIELDS",
+    "PARAM_FIELDS",
     "REWARD_TERMS",
     "SCENARIOS",
+    "SURFACES",
     "TERMINATION_REASONS",
+    "TIRE_MODELS",
     "ActionError",
     "CarFollowEnv",
     "CarFollowSB3VecEnv",

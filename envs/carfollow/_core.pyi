@@ -9,9 +9,12 @@ __all__ = [
     "CONTROLLER_STATE_LEN",
     "INFO_FIELDS",
     "OBS_BOUND",
+    "PARAM_FIELDS",
     "REWARD_TERMS",
     "SCENARIOS",
+    "SURFACES",
     "TERMINATION_REASONS",
+    "TIRE_MODELS",
     "TRACE_FIELDS",
     "ClassicalController",
     "CoreBatch",
@@ -25,6 +28,9 @@ __all__ = [
 ]
 
 INFO_FIELDS: list[str]
+PARAM_FIELDS: list[str]
+SURFACES: list[str]
+TIRE_MODELS: list[str]
 REWARD_TERMS: list[str]
 TRACE_FIELDS: list[str]
 TERMINATION_REASONS: list[str]
@@ -57,13 +63,18 @@ class CoreEnv:
     @property
     def scenario(self) -> dict[str, Any]: ...
     @property
+    def episode_config(self) -> dict[str, Any]: ...
+    @property
     def done(self) -> bool: ...
     def get_state(self) -> dict[str, Any]: ...
     def set_state(self, state: dict[str, Any]) -> None: ...
 
 @final
 class CoreBatch:
-    def __new__(cls, config: dict[str, Any] | None, seeds: list[int], threads: int = 0) -> CoreBatch: ...
+    def __new__(
+        cls, config: dict[str, Any] | list[dict[str, Any]] | None, seeds: list[int], threads: int = 0
+    ) -> CoreBatch: ...
+    def episode_params(self) -> npt.NDArray[np.float64]: ...
     @property
     def num_envs(self) -> int: ...
     @property

@@ -153,6 +153,23 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     )
     ```
 
+    Conditions beyond the paper's nominal case, each a value in a section (defaults: the paper):
+
+    * ``vehicle={"tire_model": "fiala" | "pacejka", "cg_height": 0.55}`` and
+      ``road={"surface": "dry" | "wet" | "snow" | "ice", "friction": mu}``: tires with a
+      friction limit and the friction ellipse (the paper's ``"linear"`` tires never saturate).
+    * ``actuators={"torque_lag": 0.3, "steering_lag": 0.1, "steering_rate_max": 0.5,
+      "dead_time": 0.05}``: lags, a steering rate limit and a dead time (s, rad/s).
+    * ``sensors={"lidar": {"delay": 0.08, "dropout": 0.05}}``: per channel, beside
+      ``noise_std`` and ``rate_hz``, a transport delay (s) and the probability of losing a
+      sample (the last one is held).
+    * ``controller={"model": {"mass": 1300, "cornering_front": 52000}}``: what the reference
+      controller (and IDM, headway PD) believe about the car, when it differs from the plant.
+    * ``randomize={"mass": [1300, 2200], "surfaces": ["dry", "wet"], "sensor_delay": [0, 0.1],
+      "torque_lag": [0, 0.4], ...}``: ranges drawn once per episode from the episode seed (so
+      from ``np_random``); the reset ``info`` holds the episode's values as ``param_*``
+      (``carfollow.PARAM_FIELDS``). Controllers are not told the draws.
+
     Every section is a dict of overrides of ``carfollow.default_config()``; unknown keys and
     out-of-range values raise ``carfollow.ConfigError`` (a ``ValueError``) naming the field and
     its allowed range. ``env.unwrapped.config`` is the effective configuration. The registered
@@ -162,7 +179,8 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v0: Initial release.
+    * v0: Initial release. Later options (friction tires, actuators, sensor delay and dropout,
+      model mismatch, randomisation) default to the paper's configuration, bit for bit.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
@@ -177,11 +195,13 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         vehicle: dict[str, Any] | None = None,
         road: dict[str, Any] | None = None,
         sensors: dict[str, Any] | None = None,
+        actuators: dict[str, Any] | None = None,
         observer: dict[str, Any] | None = None,
         spacing: dict[str, Any] | None = None,
         controller: dict[str, Any] | None = None,
         reward: dict[str, Any] | None = None,
         termination: dict[str, Any] | None = None,
+        randomize: dict[str, Any] | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
@@ -191,11 +211,13 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             vehicle=vehicle,
             road=road,
             sensors=sensors,
+            actuators=actuators,
             observer=observer,
             spacing=spacing,
             controller=controller,
             reward=reward,
             termination=termination,
+            randomize=randomize,
         )
         self._init_kwargs: dict[str, Any] = dict(scenario=scenario, observation=observation, **sections)
         self._core = _core.CoreEnv(config_dict(scenario, observation, sections), 0)

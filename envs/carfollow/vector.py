@@ -114,11 +114,20 @@ class Batch:
         self.steps[i] = state["steps"]
 
 
-def info_dict(info: np.ndarray, terms: np.ndarray) -> dict[str, Any]:
-    """Gymnasium's vector info: one array per key, with an all-true ``_key`` mask."""
+def info_dict(
+    info: np.ndarray, terms: np.ndarray, params: tuple[np.ndarray, np.ndarray] | None = None
+) -> dict[str, Any]:
+    """Gymnasium's vector info: one array per key, with an all-true ``_key`` mask; and where
+    envs (re)started an episode, ``params = (values, started)``, its ``param_*`` entries, masked
+    to the envs that started."""
     n = info.shape[0]
     mask = np.ones(n, bool)
     d: dict[str, Any] = {}
+    if params is not None:
+        values, started = params
+        for j, name in enumerate(_core.PARAM_FIELDS):
+            d[name] = values[:, j]
+            d["_" + name] = started
     for j, name in enumerate(_core.INFO_FIELDS):
         d[name] = info[:, j]
         d["_" + name] = mask
@@ -174,7 +183,7 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         super().reset(seed=seed if isinstance(seed, (int, type(None))) else None)
         obs, info, terms = self._b.reset(seed)
         self._done = np.zeros(self.num_envs, bool)
-        return obs, info_dict(info, terms)
+        return obs, info_dict(info, terms, (self._b.core.episode_params(), np.ones(self.num_envs, bool)))
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._done is None:
@@ -184,7 +193,8 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs, rewards, terminated, truncated, info, terms = self._b.core.step(a, reset, self._b.episode_seeds(reset))
         truncated = self._b.time_limit(truncated, reset)
         self._done = terminated | truncated
-        return obs, rewards, terminated, truncated, info_dict(info, terms)
+        params = (self._b.core.episode_params(), reset.copy()) if reset.any() else None
+        return obs, rewards, terminated, truncated, info_dict(info, terms, params)
 
     def get_state(self, i: int) -> dict[str, Any]:
         """The complete state of env ``i`` (see ``CarFollowEnv.get_state``)."""

@@ -3,15 +3,19 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::actuator::ActuatorParams;
 use crate::controller::ControllerParams;
 use crate::error::{Error, Interval, Result, check, inconsistent};
+use crate::observation::ObservationMode;
 use crate::observer::ObserverParams;
+use crate::randomize::RandomizeParams;
 use crate::reward::RewardParams;
 use crate::scenario::{RandomScenarioParams, RoadParams, ScenarioName};
 use crate::sensors::SensorParams;
 use crate::spacing::SpacingPolicy;
-use crate::task::{ObservationMode, TerminationParams};
-use crate::vehicle::VehicleParams;
+use crate::termination::TerminationParams;
+use crate::tire::TireModel;
+use crate::vehicle::{NEEDS_FRICTION_TIRES, VehicleParams};
 
 /// Simulation and control rates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -76,8 +80,10 @@ pub struct Config {
     pub vehicle: VehicleParams,
     /// The road.
     pub road: RoadParams,
-    /// Sensor noise and sample rates.
+    /// Sensor noise, sample rates, delays and dropout.
     pub sensors: SensorParams,
+    /// Actuator lags, rate limit and dead time (ideal by default).
+    pub actuators: ActuatorParams,
     /// Observer gains.
     pub observer: ObserverParams,
     /// Desired-gap policy (shared by the reward and the reference controller).
@@ -88,6 +94,8 @@ pub struct Config {
     pub reward: RewardParams,
     /// When an episode ends early.
     pub termination: TerminationParams,
+    /// Per-episode draws of physical parameters (none by default).
+    pub randomize: RandomizeParams,
     /// What the agent observes.
     pub observation: ObservationMode,
 }
@@ -100,18 +108,38 @@ impl Config {
         self.road.validate("road")?;
         self.random.validate("random")?;
         self.sensors.validate("sensors", self.timing.physics_hz)?;
+        self.actuators.validate("actuators")?;
         self.observer.validate("observer")?;
         self.spacing.validate("spacing")?;
         self.controller.validate("controller")?;
+        self.controller_vehicle().validate("controller.model")?;
         self.reward.validate("reward")?;
         self.termination.validate("termination")?;
-        self.check_stiffness()
+        self.randomize.validate("randomize")?;
+        if self.vehicle.tire_model == TireModel::Linear {
+            if self.road.sets_friction() {
+                let name = if self.road.friction.is_some() { "friction" } else { "surface" };
+                return Err(inconsistent("road", name, NEEDS_FRICTION_TIRES));
+            }
+            if self.randomize.sets_friction() {
+                let name = if self.randomize.friction.is_some() { "friction" } else { "surfaces" };
+                return Err(inconsistent("randomize", name, NEEDS_FRICTION_TIRES));
+            }
+        }
+        self.check_stiffness(&self.vehicle, "these tires")?;
+        self.check_stiffness(&self.randomize.stiffest(self).vehicle, "the stiffest tires that randomize draws")
+    }
+
+    /// The vehicle the model-based controllers (the reference, IDM, headway PD) believe they
+    /// drive: the nominal `vehicle` with `controller.model`'s overrides.
+    pub fn controller_vehicle(&self) -> VehicleParams {
+        self.controller.model.over(&self.vehicle)
     }
 
     /// RK4 is stable for `|lambda| dt <~ 2.78`. The stiffest mode of the tires is at low speed,
     /// where the slip denominators are floored at `low_speed`: require `|lambda| dt <= 2.5`.
-    fn check_stiffness(&self) -> Result<()> {
-        let v = &self.vehicle;
+    /// Checked for the nominal car and for the stiffest corner of the randomisation ranges.
+    fn check_stiffness(&self, v: &VehicleParams, what: &str) -> Result<()> {
         let (cf2, cr2) = (2.0 * v.cornering_front, 2.0 * v.cornering_rear);
         let lateral = (cf2 + cr2) / (v.mass * v.low_speed);
         let yaw = (cf2 * v.lf * v.lf + cr2 * v.lr * v.lr) / (v.yaw_inertia * v.low_speed);
@@ -119,7 +147,7 @@ impl Config {
         let needed = lambda / 2.5;
         if self.timing.physics_hz < needed {
             return Err(inconsistent("timing", "physics_hz", format!(
-                "{} Hz is too slow for these tires: their fastest mode ({lambda:.0}/s at vehicle.low_speed) needs at least {needed:.0} Hz",
+                "{} Hz is too slow for {what}: their fastest mode ({lambda:.0}/s at vehicle.low_speed) needs at least {needed:.0} Hz",
                 self.timing.physics_hz
             )));
         }

@@ -47,7 +47,7 @@ use crate::observer::{Estimates, sgn};
 use crate::relative::{PairMotion, Relative, RelativeRates, rates, second_order};
 use crate::sensors::Measurement;
 use crate::spacing::SpacingPolicy;
-use crate::vehicle::{Canonical, Command, VehicleParams};
+use crate::vehicle::{Canonical, Command, VehicleOverrides, VehicleParams};
 
 /// Gains and limits of the sliding-mode controller.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -86,6 +86,11 @@ pub struct ControllerParams {
     /// Below this speed the lateral loop holds its steering and freezes its integral [m/s]:
     /// the tires give no lateral authority at standstill.
     pub lateral_min_speed: f64,
+    /// What the controller believes about its car: overrides of the `vehicle` section (default:
+    /// none, the plant's own parameters). E.g. `{"cornering_front": 52000, "mass": 1300}`:
+    /// tires 30% stiffer and a car 200 kg lighter than the plant. Also believed by IDM and
+    /// headway PD, which turn their accelerations into torque with this model.
+    pub model: VehicleOverrides,
 }
 
 impl Default for ControllerParams {
@@ -105,6 +110,7 @@ impl Default for ControllerParams {
             steering_max: 0.1,
             integral_zone: 0.5,
             lateral_min_speed: 2.0,
+            model: VehicleOverrides::default(),
         }
     }
 }

@@ -7,7 +7,8 @@
 //! and a task that runs must keep its outputs finite.
 
 use crate::config::Config;
-use crate::task::{INFO_FIELDS, OBS_MAX, Task};
+use crate::observation::OBS_MAX;
+use crate::task::{INFO_FIELDS, Task};
 
 /// Runs one fuzz input; panics only if an invariant is broken.
 pub fn run(data: &[u8]) {

@@ -10,7 +10,7 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, inconsistent};
-use crate::relative::sin_cos_near;
+use crate::pose::sin_cos_near;
 
 /// Speed over time: linear between knots `(t [s], v [m/s])`, constant before the first and
 /// after the last.

@@ -5,29 +5,39 @@
 //! equations, signs and open choices fixed by `MODEL.md`:
 //!
 //! - [`vehicle`]: the follower's 3-DOF model with linear tires (eq. 1-4), finite down to standstill;
+//! - [`tire`]: the paper's linear tires and two with a friction limit (Fiala, Magic Formula);
+//! - [`actuator`]: lags, rate limit and dead time between a command and the plant;
 //! - [`leader`]: the leader as a kinematic car on a scripted path;
-//! - [`relative`]: the pair's relative kinematics (eq. 5-8);
-//! - [`sensors`]: what the follower measures (Table 1), with optional noise and sample rates;
+//! - [`relative`]: the pair's relative kinematics (eq. 5-8), on [`pose`]s;
+//! - [`sensors`]: what the follower measures (Table 1), with optional noise, sample rates,
+//!   delays ([`delay`]) and dropout;
 //! - [`observer`]: the sub-optimal second-order sliding-mode observers (sec. III);
 //! - [`controller`]: the twisting-algorithm sliding-mode controller (sec. IV);
 //! - [`classical`]: IDM and constant-headway PD with pure pursuit, as baselines;
 //! - [`scenario`]: the paper's lane change and stop and go, and a seeded random generator;
-//! - [`sim`]: one pair, RK4 in the global frame; [`task`]: the RL task on top of it;
+//! - [`randomize`]: per-episode draws of the plant's, road's, sensors' and actuators' parameters;
+//! - [`sim`]: one pair, RK4 in the global frame; [`task`]: the RL task on top of it, with its
+//!   [`observation`]s, reward and [`termination`];
 //! - [`batch`]: many pairs in parallel.
 //!
 //! Pure Rust on nalgebra; the Python bindings live behind the `python` feature.
 
+pub mod actuator;
 pub mod batch;
 pub mod classical;
 pub mod config;
 pub mod controller;
+pub mod delay;
 pub mod error;
 #[doc(hidden)]
 pub mod fuzzing;
 pub mod integrate;
 pub mod leader;
+pub mod observation;
 pub mod observer;
 pub mod paper;
+pub mod pose;
+pub mod randomize;
 pub mod relative;
 pub mod reward;
 pub mod scenario;
@@ -35,6 +45,8 @@ pub mod sensors;
 pub mod sim;
 pub mod spacing;
 pub mod task;
+pub mod termination;
+pub mod tire;
 pub mod vehicle;
 
 #[cfg(feature = "python")]
@@ -46,5 +58,6 @@ pub use controller::{ControllerInput, ControllerParams, SlidingModeController};
 pub use error::{Error, Result};
 pub use scenario::{Scenario, ScenarioName};
 pub use sim::{Sim, Truth};
-pub use task::{ObservationMode, Task};
+pub use observation::ObservationMode;
+pub use task::Task;
 pub use vehicle::{Command, VehicleParams, VehicleState};

@@ -30,7 +30,7 @@ impl Trace {
 /// Runs the reference controller through `cfg`'s scenario (seed `seed`) to its end.
 pub fn run_reference(cfg: &Config, seed: u64) -> Result<Trace> {
     let mut task = Task::new(cfg, seed)?;
-    let mut ctl = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.vehicle, cfg.timing.control_dt())?;
+    let mut ctl = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt())?;
     let mut trace = Trace { rows: vec![task.info_values()] };
     loop {
         let cmd = ctl.step(&task.input());

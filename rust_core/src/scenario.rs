@@ -1,16 +1,18 @@
 //! Scenarios: the paper's two maneuvers (sec. V, as fixed by MODEL.md) and a seeded generator
 //! of leader behaviour.
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, inconsistent, join};
+use crate::randomize::unit;
+use crate::tire::{Adhesion, Surface};
 use crate::leader::{HeadingProfile, HeadingStep, LeaderPath, LeaderState, SpeedProfile, StepKind};
 use crate::vehicle::{VehicleParams, VehicleState};
 
 /// The road: straight lanes along the leader's path, numbered from the right (lane 0, `Y = 0`
-/// at the start) to the left.
+/// at the start) to the left, and its surface.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RoadParams {
@@ -20,20 +22,42 @@ pub struct RoadParams {
     pub lanes: u32,
     /// Drivable width beyond the outer lane edges; past it the follower has left the road [m].
     pub shoulder: f64,
+    /// Surface preset: peak friction and Magic Formula shape ([`crate::tire`]).
+    pub surface: Surface,
+    /// Peak friction coefficient `mu`; `None` takes the surface's (dry: 1.0). Felt only by
+    /// friction tires (`vehicle.tire_model` `"fiala"` or `"pacejka"`).
+    pub friction: Option<f64>,
 }
 
 impl Default for RoadParams {
     fn default() -> Self {
-        Self { lane_width: 3.5, lanes: 2, shoulder: 1.5 }
+        Self { lane_width: 3.5, lanes: 2, shoulder: 1.5, surface: Surface::Dry, friction: None }
     }
 }
+
+/// The range of `road.friction`.
+pub const FRICTION_RANGE: Interval = Interval::open_closed(0.0, 1.5);
 
 impl RoadParams {
     /// Checks the fields.
     pub fn validate(&self, prefix: &str) -> Result<()> {
         check(prefix, "lane_width", self.lane_width, Interval::closed(2.0, 6.0))?;
         check(prefix, "lanes", self.lanes as f64, Interval::closed(1.0, 8.0))?;
-        check(prefix, "shoulder", self.shoulder, Interval::closed(0.0, 10.0))
+        check(prefix, "shoulder", self.shoulder, Interval::closed(0.0, 10.0))?;
+        if let Some(mu) = self.friction {
+            check(prefix, "friction", mu, FRICTION_RANGE)?;
+        }
+        Ok(())
+    }
+
+    /// Whether the surface differs from the default dry road.
+    pub fn sets_friction(&self) -> bool {
+        self.surface != Surface::Dry || self.friction.is_some()
+    }
+
+    /// What the road offers the tires.
+    pub fn adhesion(&self) -> Adhesion {
+        Adhesion::new(self.surface, self.friction)
     }
 
     /// Lateral position of lane `i`'s centre across the road [m].
@@ -319,8 +343,7 @@ struct Gen<'a> {
 
 impl Gen<'_> {
     fn unit(&mut self) -> f64 {
-        // 53 random bits: uniform on [0, 1), identical on every platform.
-        (self.rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        unit(self.rng)
     }
     fn uniform(&mut self, (lo, hi): (f64, f64)) -> f64 {
         lo + (hi - lo) * self.unit()

@@ -1,13 +1,20 @@
-//! Sensors: the measured set of the paper's Table 1, each with optional Gaussian noise and an
-//! optional sample rate (zero-order hold between samples). Noise-free at every physics step
-//! by default, as in the paper.
+//! Sensors: the measured set of the paper's Table 1, each with optional Gaussian noise, sample
+//! rate (zero-order hold between samples), transport delay and sample dropout. Ideal (noise-free,
+//! instant, at every physics step) by default, as in the paper.
+//!
+//! Per channel and physics step: the true value enters the channel's delay line; when a sample
+//! is due (at `rate_hz`), it is lost with probability `dropout` (the last reading is held), else
+//! the reading becomes the value that left the delay line plus noise.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::actuator::MAX_DELAY;
+use crate::delay::DelayLine;
 use crate::error::{Interval, Result, check, join};
+use crate::randomize::unit;
 
 /// What the follower can measure (Table 1) plus its own lateral speed, which the paper takes
 /// as known to the follower's state estimator. Everything else about the pair is hidden.
@@ -43,7 +50,7 @@ impl Measurement {
     }
 }
 
-/// Noise and sampling of one sensor.
+/// Noise, sampling, delay and dropout of one sensor.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Channel {
@@ -51,6 +58,17 @@ pub struct Channel {
     pub noise_std: f64,
     /// Sample rate [Hz]; 0 samples at every physics step. Between samples the last one is held.
     pub rate_hz: f64,
+    /// Transport delay [s] (rounded to whole physics steps): radar-like sensors 0.05-0.1 s,
+    /// camera pipelines about 0.1 s.
+    pub delay: f64,
+    /// Probability that a due sample is lost (the last reading is held), in [0, 1).
+    pub dropout: f64,
+}
+
+impl Channel {
+    fn is_ideal(&self) -> bool {
+        self.noise_std == 0.0 && self.rate_hz == 0.0 && self.delay == 0.0 && self.dropout == 0.0
+    }
 }
 
 /// One [`Channel`] per measured signal.
@@ -75,11 +93,13 @@ pub struct SensorParams {
     pub stereo: Channel,
 }
 
-const NAMES: [&str; CHANNELS] =
+/// The channels' names, in [`Measurement`] order.
+pub const NAMES: [&str; CHANNELS] =
     ["leader_speed", "follower_speed", "heading", "yaw_rate", "lateral_speed", "lidar", "camera", "stereo"];
 
 impl SensorParams {
-    fn channels(&self) -> [Channel; CHANNELS] {
+    /// The channels in [`NAMES`] order.
+    pub fn channels(&self) -> [Channel; CHANNELS] {
         [
             self.leader_speed,
             self.follower_speed,
@@ -98,8 +118,24 @@ impl SensorParams {
             let p = join(prefix, name);
             check(&p, "noise_std", ch.noise_std, Interval::closed(0.0, 100.0))?;
             check(&p, "rate_hz", ch.rate_hz, Interval::closed(0.0, physics_hz))?;
+            check(&p, "delay", ch.delay, Interval::closed(0.0, MAX_DELAY))?;
+            check(&p, "dropout", ch.dropout, Interval::closed_open(0.0, 1.0))?;
         }
         Ok(())
+    }
+
+    /// The channels from an array in [`NAMES`] order.
+    pub fn from_channels(c: [Channel; CHANNELS]) -> Self {
+        Self {
+            leader_speed: c[0],
+            follower_speed: c[1],
+            heading: c[2],
+            yaw_rate: c[3],
+            lateral_speed: c[4],
+            lidar: c[5],
+            camera: c[6],
+            stereo: c[7],
+        }
     }
 
     /// Whether any channel is noisy.
@@ -108,29 +144,40 @@ impl SensorParams {
     }
 }
 
-/// The sensor suite of one follower: seeded noise and zero-order holds.
+/// The sensor suite of one follower: seeded noise and dropout, delay lines, zero-order holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sensors {
     channels: [Channel; CHANNELS],
-    /// Every channel noise-free at the physics rate: readings are the truth.
+    /// Every channel ideal: readings are the truth.
     ideal: bool,
     physics_hz: f64,
     rng: ChaCha8Rng,
     held: [f64; CHANNELS],
     last_sample: [u64; CHANNELS],
+    delays: [DelayLine<f64>; CHANNELS],
 }
 
 impl Sensors {
-    /// A suite whose noise stream is fixed by `seed`.
+    /// A suite whose noise and dropout stream is fixed by `seed`.
     pub fn new(params: &SensorParams, physics_hz: f64, seed: u64) -> Self {
+        let channels = params.channels();
         Self {
-            channels: params.channels(),
-            ideal: params.channels().iter().all(|c| c.noise_std == 0.0 && c.rate_hz == 0.0),
+            channels,
+            ideal: channels.iter().all(Channel::is_ideal),
             physics_hz,
             rng: ChaCha8Rng::seed_from_u64(seed),
             held: [0.0; CHANNELS],
             last_sample: [0; CHANNELS],
+            delays: channels.map(|c| DelayLine::new(DelayLine::<f64>::steps(c.delay, physics_hz), 0.0)),
         }
+    }
+
+    /// Checks a restored suite.
+    pub fn validate(&self) -> Result<()> {
+        for (name, d) in NAMES.iter().zip(&self.delays) {
+            d.validate(&join("sensors", name))?;
+        }
+        Ok(())
     }
 
     /// Reads the sensors at physics step `step` given the true values; `step == 0` samples
@@ -143,6 +190,13 @@ impl Sensors {
         }
         let truth = truth.to_array();
         for (i, &ch) in self.channels.iter().enumerate() {
+            let value = if step == 0 {
+                // Before any history, the channel has seen the initial state forever.
+                self.delays[i].fill(truth[i]);
+                truth[i]
+            } else {
+                self.delays[i].push(truth[i])
+            };
             let due = if ch.rate_hz == 0.0 {
                 true
             } else {
@@ -152,13 +206,14 @@ impl Sensors {
                 self.last_sample[i] = idx;
                 due
             };
-            if due {
+            // The first reading is never lost: the observers start from it.
+            if due && !(ch.dropout > 0.0 && step > 0 && unit(&mut self.rng) < ch.dropout) {
                 let noise = if ch.noise_std > 0.0 {
                     ch.noise_std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut self.rng)
                 } else {
                     0.0
                 };
-                self.held[i] = truth[i] + noise;
+                self.held[i] = value + noise;
             }
         }
         Measurement::from_array(self.held)
@@ -188,7 +243,7 @@ mod tests {
 
     #[test]
     fn zero_order_hold_at_the_sample_rate() {
-        let params = SensorParams { lidar: Channel { noise_std: 0.0, rate_hz: 100.0 }, ..Default::default() };
+        let params = SensorParams { lidar: Channel { rate_hz: 100.0, ..Default::default() }, ..Default::default() };
         let mut s = Sensors::new(&params, 1000.0, 1);
         let lidar: Vec<f64> = (0..25).map(|k| s.measure(&truth(k as f64), k).dxr).collect();
         assert_eq!(&lidar[..12], &[0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 10., 10.]);
@@ -199,7 +254,7 @@ mod tests {
 
     #[test]
     fn noise_is_seeded_and_has_the_right_spread() {
-        let params = SensorParams { camera: Channel { noise_std: 0.1, rate_hz: 0.0 }, ..Default::default() };
+        let params = SensorParams { camera: Channel { noise_std: 0.1, ..Default::default() }, ..Default::default() };
         let draw = |seed| {
             let mut s = Sensors::new(&params, 1000.0, seed);
             (0..20_000).map(|k| s.measure(&truth(1.0), k).dyr - 1.0).collect::<Vec<_>>()
@@ -213,10 +268,43 @@ mod tests {
     }
 
     #[test]
+    fn delay_shifts_the_readings_by_whole_physics_steps() {
+        let params = SensorParams { lidar: Channel { delay: 0.005, ..Default::default() }, ..Default::default() };
+        let mut s = Sensors::new(&params, 1000.0, 1);
+        let lidar: Vec<f64> = (0..10).map(|k| s.measure(&truth(10.0 + k as f64), k).dxr).collect();
+        assert_eq!(lidar, [10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 11.0, 12.0, 13.0, 14.0]);
+        assert_eq!(s.measure(&truth(3.0), 10).vxl, 3.0, "other channels are instant");
+    }
+
+    #[test]
+    fn dropout_holds_the_last_reading_at_the_configured_rate() {
+        let params = SensorParams { camera: Channel { dropout: 0.3, ..Default::default() }, ..Default::default() };
+        let mut s = Sensors::new(&params, 1000.0, 5);
+        let n = 50_000;
+        let held = (1..=n).filter(|&k| s.measure(&truth(k as f64), k as u64).dyr != k as f64).count();
+        let rate = held as f64 / n as f64;
+        assert!((rate - 0.3).abs() < 0.01, "lost {rate}");
+        // A lost sample holds the previous reading exactly.
+        let mut s = Sensors::new(&params, 1000.0, 5);
+        let mut last = s.measure(&truth(0.0), 0).dyr;
+        for k in 1..200u64 {
+            let r = s.measure(&truth(k as f64), k).dyr;
+            assert!(r == k as f64 || r == last);
+            last = r;
+        }
+    }
+
+    #[test]
     fn validation() {
-        let p = SensorParams { stereo: Channel { noise_std: -1.0, rate_hz: 0.0 }, ..Default::default() };
+        let p = SensorParams { stereo: Channel { noise_std: -1.0, ..Default::default() }, ..Default::default() };
         assert!(p.validate("sensors", 1000.0).unwrap_err().to_string().contains("sensors.stereo.noise_std"));
-        let p = SensorParams { lidar: Channel { noise_std: 0.0, rate_hz: 2000.0 }, ..Default::default() };
+        let p = SensorParams { lidar: Channel { rate_hz: 2000.0, ..Default::default() }, ..Default::default() };
         assert!(p.validate("sensors", 1000.0).unwrap_err().to_string().contains("sensors.lidar.rate_hz = 2000"));
+        let p = SensorParams { lidar: Channel { delay: 1.2, ..Default::default() }, ..Default::default() };
+        let e = p.validate("sensors", 1000.0).unwrap_err().to_string();
+        assert!(e.contains("sensors.lidar.delay = 1.2") && e.contains("[0, 1]"), "{e}");
+        let p = SensorParams { camera: Channel { dropout: 1.0, ..Default::default() }, ..Default::default() };
+        let e = p.validate("sensors", 1000.0).unwrap_err().to_string();
+        assert!(e.contains("sensors.camera.dropout = 1") && e.contains("[0, 1)"), "{e}");
     }
 }

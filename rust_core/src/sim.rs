@@ -4,16 +4,18 @@
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
+use crate::actuator::Actuators;
 use crate::config::Config;
 use crate::controller::ControllerInput;
 use crate::error::{Error, Result};
 use crate::integrate::rk4;
 use crate::leader::{HeadingSample, LeaderKinematics, LeaderState};
 use crate::observer::{Estimates, Observers};
-use crate::relative::{PairMotion, Pose, Relative, RelativeRates, geometry, rates, sin_cos_near};
+use crate::pose::{Pose, sin_cos_near};
+use crate::relative::{PairMotion, Relative, RelativeRates, geometry, rates};
 use crate::scenario::Scenario;
 use crate::sensors::{Measurement, Sensors};
-use crate::vehicle::{self, Command, VehicleModel, VehicleState};
+use crate::vehicle::{Command, VehicleModel, VehicleState};
 
 /// The plant's exact state of the pair at one instant. For logging, rewards and tests: the
 /// controller never sees it.
@@ -62,8 +64,10 @@ pub struct SimState {
     pub observers: Observers,
     /// The sensors' held readings and noise stream.
     pub sensors: Sensors,
-    /// The command being applied.
+    /// The command being held (after saturation).
     pub command: Command,
+    /// The actuators between the command and the plant (unused while they are ideal).
+    pub actuators: Actuators,
 }
 
 /// One pair, stepped at the control rate.
@@ -76,6 +80,8 @@ pub struct Sim {
     /// The leader's heading at its current distance (a function of `st.leader.s`).
     heading: HeadingSample,
     model: VehicleModel,
+    /// Whether commands reach the plant unchanged (the paper's ideal actuators).
+    ideal_actuators: bool,
 }
 
 impl Sim {
@@ -92,9 +98,18 @@ impl Sim {
             observers: Observers::new(&cfg.observer, &Measurement::default()),
             sensors,
             command: Command::default(),
+            actuators: Actuators::new(&cfg.actuators, cfg.timing.physics_dt()),
         };
         let heading = st.scenario.leader.heading.at(st.leader.s);
-        let mut sim = Self { cfg: *cfg, dt: cfg.timing.physics_dt(), substeps: cfg.timing.substeps(), st, heading, model: VehicleModel::new(&cfg.vehicle) };
+        let mut sim = Self {
+            cfg: *cfg,
+            dt: cfg.timing.physics_dt(),
+            substeps: cfg.timing.substeps(),
+            st,
+            heading,
+            model: VehicleModel::on_road(&cfg.vehicle, cfg.road.adhesion()),
+            ideal_actuators: cfg.actuators.is_ideal(),
+        };
         let first = sim.st.sensors.measure(&sim.measurable(sim.st.follower.psi.sin_cos(), sim.st.scenario.leader.speed.at(0.0).0), 0);
         sim.st.observers = Observers::new(&cfg.observer, &first);
         Ok(sim)
@@ -125,9 +140,14 @@ impl Sim {
         self.time() >= self.st.scenario.duration - 0.5 * self.dt
     }
 
-    /// The command being applied (after saturation).
+    /// The command being held (after saturation).
     pub fn command(&self) -> Command {
         self.st.command
+    }
+
+    /// What the actuators apply to the plant now (the command itself while they are ideal).
+    pub fn applied(&self) -> Command {
+        if self.ideal_actuators { self.st.command } else { self.st.actuators.applied }
     }
 
     /// What the follower's controller may read.
@@ -156,6 +176,8 @@ impl Sim {
         if !(st.follower.is_finite() && st.leader.to_vector().iter().all(|v| v.is_finite())) {
             return Err(Error::State("state holds non-finite values".into()));
         }
+        st.sensors.validate()?;
+        st.actuators.validate()?;
         self.heading = st.scenario.leader.heading.at(st.leader.s);
         self.st = st;
         Ok(())
@@ -181,7 +203,7 @@ impl Sim {
         let k = self.kinematics();
         let rel = geometry(&f.pose(), &Pose { x: l.x, y: l.y, psi: k.psi, sin: k.sin_psi, cos: k.cos_psi }, veh);
         let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r };
-        let d = vehicle::derivative(&f, &self.st.command, veh);
+        let d = self.model.derivative(&f, f.psi.sin_cos(), &self.applied());
         Truth {
             t: self.time(),
             follower: f,
@@ -195,8 +217,9 @@ impl Sim {
         }
     }
 
-    /// Advances one control period holding `cmd` (saturated to the actuators' ranges).
-    /// A non-finite command is rejected and leaves the state unchanged.
+    /// Advances one control period holding `cmd` (saturated to the actuators' ranges), which
+    /// reaches the plant through the actuators. A non-finite command is rejected and leaves the
+    /// state unchanged.
     pub fn step(&mut self, cmd: Command) -> Result<()> {
         for (name, v) in [("command.torque", cmd.torque), ("command.steering", cmd.steering)] {
             if !v.is_finite() {
@@ -212,6 +235,7 @@ impl Sim {
         self.st.command = cmd;
         for _ in 0..self.substeps {
             let t = self.time();
+            let cmd = if self.ideal_actuators { cmd } else { self.st.actuators.update(cmd) };
             // Follower: RK4 in the global frame, stage trigonometry from the step's start.
             let f0 = self.st.follower;
             let trig0 = f0.psi.sin_cos();

@@ -5,167 +5,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::controller::ControllerInput;
-use crate::error::{Error, Interval, Result, check};
+use crate::error::{Error, Result};
+use crate::observation::{COMMON_LEN, OBS_MAX, ObservationMode, scale_into};
 use crate::observer::Estimates;
+use crate::randomize::{EpisodeParams, mix};
 use crate::reward::{RewardInputs, RewardTerms};
 use crate::scenario::Scenario;
 use crate::sensors::Measurement;
 use crate::sim::{Sim, SimState, Truth};
+use crate::termination::TerminationReason;
 use crate::vehicle::{Command, VehicleParams};
-
-/// What the agent observes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ObservationMode {
-    /// The sensors plus the observers' estimates: what the paper's controller sees.
-    #[default]
-    Estimated,
-    /// The sensors only.
-    Measured,
-    /// The privileged true state (noise-free, exact rates, leader accelerations), for ablations.
-    Full,
-}
-
-/// One entry of an observation vector: `obs[i] = value / scale`, clipped to `[-10, 10]`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Feature {
-    /// Name.
-    pub name: &'static str,
-    /// Unit of the value before scaling.
-    pub unit: &'static str,
-    /// Divisor applied to the value.
-    pub scale: f64,
-    /// What it is.
-    pub description: &'static str,
-}
-
-const fn feat(name: &'static str, unit: &'static str, scale: f64, description: &'static str) -> Feature {
-    Feature { name, unit, scale, description }
-}
-
-/// Bound of every scaled observation entry.
-pub const OBS_BOUND: f64 = 10.0;
-
-const COMMON: [Feature; 10] = [
-    feat("gap", "m", 50.0, "distance from the follower's front axle to the leader's rear axle, -dxr"),
-    feat("spacing_error", "m", 20.0, "gap minus the desired gap d0 + h*speed_follower"),
-    feat("lateral_offset", "m", 3.5, "follower front axle left of the leader's rear axle in the leader's frame, dyr"),
-    feat("relative_heading", "rad", 0.2, "leader heading minus follower heading, psi_r"),
-    feat("speed_leader", "m/s", 30.0, "leader speed vxl"),
-    feat("speed_follower", "m/s", 30.0, "follower speed vxs"),
-    feat("lateral_speed", "m/s", 2.0, "follower lateral speed vys"),
-    feat("yaw_rate", "rad/s", 0.5, "follower yaw rate rs (gyro)"),
-    feat("last_torque", "1", 1.0, "previous action[0], normalized torque"),
-    feat("last_steering", "1", 1.0, "previous action[1], normalized steering"),
-];
-
-const ESTIMATED_EXTRA: [Feature; 7] = [
-    feat("gap_rate_est", "m/s", 10.0, "observer estimate of gap' = -dxr'"),
-    feat("lateral_offset_rate_est", "m/s", 2.0, "observer estimate of dyr'"),
-    feat("relative_heading_rate_est", "rad/s", 0.2, "observer estimate of psi_r'"),
-    feat("yaw_rate_leader_est", "rad/s", 0.5, "psi_r' estimate plus gyro: leader yaw rate rl"),
-    feat("dxr_observer_converged", "1", 1.0, "1 while the dxr observer is converged"),
-    feat("dyr_observer_converged", "1", 1.0, "1 while the dyr observer is converged"),
-    feat("psi_r_observer_converged", "1", 1.0, "1 while the psi_r observer is converged"),
-];
-
-const FULL_EXTRA: [Feature; 6] = [
-    feat("gap_rate", "m/s", 10.0, "true gap' = -dxr'"),
-    feat("lateral_offset_rate", "m/s", 2.0, "true dyr'"),
-    feat("relative_heading_rate", "rad/s", 0.2, "true psi_r'"),
-    feat("yaw_rate_leader", "rad/s", 0.5, "true leader yaw rate rl"),
-    feat("accel_leader", "m/s^2", 5.0, "true leader acceleration vxl'"),
-    feat("yaw_accel_leader", "rad/s^2", 0.5, "true leader yaw acceleration rl'"),
-];
-
-impl ObservationMode {
-    /// The features after the common ten, which depend on the mode.
-    fn extra(self) -> &'static [Feature] {
-        match self {
-            Self::Estimated => &ESTIMATED_EXTRA,
-            Self::Measured => &[],
-            Self::Full => &FULL_EXTRA,
-        }
-    }
-
-    /// The features of this mode, in order.
-    pub fn features(self) -> Vec<Feature> {
-        COMMON.iter().chain(self.extra()).copied().collect()
-    }
-
-    /// Length of the observation vector.
-    #[allow(clippy::len_without_is_empty)] // a mode, not a container
-    pub fn len(self) -> usize {
-        COMMON.len() + self.extra().len()
-    }
-}
-
-/// The largest observation length of any mode.
-pub const OBS_MAX: usize = COMMON.len() + ESTIMATED_EXTRA.len();
-
-/// Why an episode ended early.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TerminationReason {
-    /// The gap closed (`gap <= termination.collision_gap`).
-    Collision,
-    /// The follower left the drivable surface.
-    OffRoad,
-    /// The relative heading exceeded `termination.max_relative_heading`.
-    SpinOut,
-    /// The gap exceeded `termination.max_gap` (beyond sensor range).
-    LostLeader,
-    /// The plant's state stopped being finite.
-    NonFinite,
-}
-
-impl TerminationReason {
-    /// Every reason, in the order of their codes (code 0 is "none").
-    pub const ALL: [TerminationReason; 5] = [Self::Collision, Self::OffRoad, Self::SpinOut, Self::LostLeader, Self::NonFinite];
-
-    /// The reason's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Collision => "collision",
-            Self::OffRoad => "off_road",
-            Self::SpinOut => "spin_out",
-            Self::LostLeader => "lost_leader",
-            Self::NonFinite => "non_finite",
-        }
-    }
-
-    /// 1-based code (0 means "not terminated").
-    pub fn code(self) -> u8 {
-        Self::ALL.iter().position(|&r| r == self).map_or(0, |i| i as u8 + 1)
-    }
-}
-
-/// When an episode ends early.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TerminationParams {
-    /// Gap (axle to axle) at or below which the cars have collided [m].
-    pub collision_gap: f64,
-    /// Gap beyond which the leader is lost [m].
-    pub max_gap: f64,
-    /// Largest relative heading before the follower counts as spun out [rad].
-    pub max_relative_heading: f64,
-}
-
-impl Default for TerminationParams {
-    fn default() -> Self {
-        Self { collision_gap: 0.0, max_gap: 250.0, max_relative_heading: std::f64::consts::FRAC_PI_2 }
-    }
-}
-
-impl TerminationParams {
-    /// Checks the fields.
-    pub fn validate(&self, p: &str) -> Result<()> {
-        check(p, "collision_gap", self.collision_gap, Interval::closed(-10.0, 20.0))?;
-        check(p, "max_gap", self.max_gap, Interval::closed(10.0, 1e4))?;
-        check(p, "max_relative_heading", self.max_relative_heading, Interval::closed(0.05, std::f64::consts::PI))
-    }
-}
 
 /// Normalized action `[-1, 1]^2` to physical command: `a0 >= 0` drives up to `torque_max`,
 /// `a0 < 0` brakes down to `torque_min` (0 coasts); `a1` scales `steering_max`. Clipped first.
@@ -278,6 +127,10 @@ pub struct TaskState {
 /// One car-following environment.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {
+    /// The configuration as given (the sim runs the episode's draw of it).
+    cfg: Config,
+    /// The episode's physical parameters.
+    params: EpisodeParams,
     sim: Sim,
     st: EpisodeState,
     /// `sim.truth()` now (derived, kept to spare recomputing it per step).
@@ -286,11 +139,13 @@ pub struct Task {
 
 /// Sensor-noise seed for an episode seed (a different stream from the scenario's).
 fn noise_seed(seed: u64) -> u64 {
-    // SplitMix64 finalizer.
-    let mut z = seed ^ 0x9E37_79B9_7F4A_7C15;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    mix(seed ^ 0x9E37_79B9_7F4A_7C15)
+}
+
+/// The configuration an episode of `seed` runs (the draws of `cfg.randomize`) and its
+/// physical parameters.
+fn episode_config(cfg: &Config, seed: u64) -> (Config, EpisodeParams) {
+    if cfg.randomize.is_empty() { (*cfg, EpisodeParams::of(cfg, 1.0)) } else { cfg.randomize.apply(cfg, seed) }
 }
 
 impl Task {
@@ -303,7 +158,8 @@ impl Task {
 
     /// A task on a given scenario (e.g. a user-scripted leader).
     pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
-        let sim = Sim::new(cfg, scenario, noise_seed(seed))?;
+        let (episode, params) = episode_config(cfg, seed);
+        let sim = Sim::new(&episode, scenario, noise_seed(seed))?;
         let truth = sim.truth();
         let prev_accel = truth.accel;
         let st = EpisodeState {
@@ -316,18 +172,24 @@ impl Task {
             terms: RewardTerms::default(),
             reason: None,
         };
-        Ok(Self { sim, st, truth })
+        Ok(Self { cfg: *cfg, params, sim, st, truth })
     }
 
-    /// Starts a new episode with `seed` (the random scenario is drawn from it).
+    /// Starts a new episode with `seed` (the random scenario and any randomised parameters are
+    /// drawn from it).
     pub fn reset(&mut self, seed: u64) -> Result<()> {
-        *self = Self::new(self.sim.config(), seed)?;
+        *self = Self::new(&self.cfg, seed)?;
         Ok(())
     }
 
-    /// The configuration.
+    /// The configuration, as given.
     pub fn config(&self) -> &Config {
-        self.sim.config()
+        &self.cfg
+    }
+
+    /// The episode's physical parameters (drawn by `randomize`, or as configured).
+    pub fn params(&self) -> &EpisodeParams {
+        &self.params
     }
 
     /// The pair.
@@ -366,14 +228,14 @@ impl Task {
         if self.st.done {
             return Err(Error::State("the episode has ended; call reset() before step()".into()));
         }
-        let cfg = *self.sim.config();
+        let cfg = self.cfg;
         let a = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
-        let prev_steering = self.sim.command().steering;
+        let prev_steering = self.sim.applied().steering;
         self.sim.step(action_to_command(a, &cfg.vehicle))?;
         let dt = cfg.timing.control_dt();
         self.truth = self.sim.truth();
         let truth = self.truth;
-        let steering = self.sim.command().steering;
+        let steering = self.sim.applied().steering;
         self.st.jerk = (truth.accel - self.st.prev_accel) / dt;
         self.st.steering_rate = (steering - prev_steering) / dt;
         self.st.prev_accel = truth.accel;
@@ -407,7 +269,7 @@ impl Task {
     }
 
     fn check_termination(&self, truth: &Truth) -> Option<TerminationReason> {
-        let cfg = self.sim.config();
+        let cfg = &self.cfg;
         let t = &cfg.termination;
         let (right, left) = cfg.road.edges();
         if !self.sim.is_finite() {
@@ -427,15 +289,16 @@ impl Task {
 
     /// Writes the observation (scaled, clipped, never NaN) into `out[..mode.len()]`.
     pub fn observe(&self, out: &mut [f32]) {
-        let cfg = self.sim.config();
+        let cfg = &self.cfg;
         let mode = cfg.observation;
         let mut v = [0.0f64; OBS_MAX];
+        let n = COMMON_LEN;
         let (m, e) = match mode {
             ObservationMode::Full => (truth_measurement(&self.truth), Estimates::default()),
             _ => (self.sim.input().meas, self.sim.estimates()),
         };
         let gap = -m.dxr;
-        v[..COMMON.len()].copy_from_slice(&[
+        v[..n].copy_from_slice(&[
             gap,
             gap - cfg.spacing.desired_gap(m.vxs),
             m.dyr,
@@ -447,45 +310,31 @@ impl Task {
             self.st.last_action[0],
             self.st.last_action[1],
         ]);
-        let n = COMMON.len();
-        match mode {
-            ObservationMode::Estimated => {
-                let flag = |b: bool| if b { 1.0 } else { 0.0 };
-                v[n..n + ESTIMATED_EXTRA.len()].copy_from_slice(&[
-                    -e.dxr_dot,
-                    e.dyr_dot,
-                    e.psi_r_dot,
-                    e.yaw_rate_leader,
-                    flag(e.converged[0]),
-                    flag(e.converged[1]),
-                    flag(e.converged[2]),
-                ]);
-            }
-            ObservationMode::Full => {
-                let t = &self.truth;
-                v[n..n + FULL_EXTRA.len()].copy_from_slice(&[
-                    -t.rates.dxr,
-                    t.rates.dyr,
-                    t.rates.psi_r,
-                    t.leader_kin.yaw_rate,
-                    t.leader_kin.accel,
-                    t.leader_kin.yaw_accel,
-                ]);
-            }
-            ObservationMode::Measured => {}
-        }
-        for ((o, x), f) in out.iter_mut().zip(v).zip(COMMON.iter().chain(mode.extra())) {
-            let s = x / f.scale;
-            *o = if s.is_finite() { s.clamp(-OBS_BOUND, OBS_BOUND) as f32 } else { 0.0 };
-        }
+        let flag = |b: bool| if b { 1.0 } else { 0.0 };
+        let t = &self.truth;
+        let extra: &[f64] = match mode {
+            ObservationMode::Estimated => &[
+                -e.dxr_dot,
+                e.dyr_dot,
+                e.psi_r_dot,
+                e.yaw_rate_leader,
+                flag(e.converged[0]),
+                flag(e.converged[1]),
+                flag(e.converged[2]),
+            ],
+            ObservationMode::Full => &[-t.rates.dxr, t.rates.dyr, t.rates.psi_r, t.leader_kin.yaw_rate, t.leader_kin.accel, t.leader_kin.yaw_accel],
+            ObservationMode::Measured => &[],
+        };
+        v[n..n + extra.len()].copy_from_slice(extra);
+        scale_into(mode, &v, out);
     }
 
     /// The diagnostics of [`INFO_FIELDS`], in order.
     pub fn info_values(&self) -> [f64; INFO_LEN] {
-        let cfg = self.sim.config();
+        let cfg = &self.cfg;
         let t = &self.truth;
         let e = self.sim.estimates();
-        let cmd = self.sim.command();
+        let cmd = self.sim.applied();
         let gap = t.gap();
         let desired = cfg.spacing.desired_gap(t.follower.vx);
         let closing = t.rates.dxr; // dxr' > 0: the gap shrinks
@@ -543,58 +392,20 @@ impl Task {
 
     /// Restores a state taken from a task with the same configuration.
     pub fn set_state(&mut self, st: TaskState) -> Result<()> {
-        self.sim.set_state(st.sim)?;
+        let (episode, params) = episode_config(&self.cfg, st.episode.seed);
+        if episode == *self.sim.config() {
+            self.sim.set_state(st.sim)?;
+        } else {
+            // Another episode's draw of the randomised parameters; nothing changes on an error.
+            let mut sim = Sim::new(&episode, st.sim.scenario.clone(), 0)?;
+            sim.set_state(st.sim)?;
+            self.sim = sim;
+        }
+        self.params = params;
         self.st = st.episode;
         self.truth = self.sim.truth();
         Ok(())
     }
-}
-
-/// Unscales an observation of `cfg`'s mode, checking its length and finiteness.
-fn unscale(obs: &[f32], cfg: &Config) -> Result<[f64; OBS_MAX]> {
-    let mode = cfg.observation;
-    if obs.len() != mode.len() {
-        return Err(Error::Shape { field: "observation".into(), got: obs.len(), expected: mode.len() });
-    }
-    let mut v = [0.0f64; OBS_MAX];
-    for ((x, &o), f) in v.iter_mut().zip(obs).zip(COMMON.iter().chain(mode.extra())) {
-        if !o.is_finite() {
-            return Err(Error::NonFiniteAction { field: format!("observation ({})", f.name), value: o as f64 });
-        }
-        *x = o as f64 * f.scale;
-    }
-    Ok(v)
-}
-
-/// The sensor readings in an observation of any mode (entries 0-7; in `"full"` mode they are
-/// the true values). The follower's heading `psi_s` is not observed and is 0.
-pub fn decode_measurement(obs: &[f32], cfg: &Config) -> Result<Measurement> {
-    Ok(measurement_of(&unscale(obs, cfg)?))
-}
-
-/// The sensor readings among unscaled entries 0-7.
-fn measurement_of(v: &[f64; OBS_MAX]) -> Measurement {
-    Measurement { vxl: v[4], vxs: v[5], psi_s: 0.0, rs: v[7], vys: v[6], dxr: -v[0], dyr: v[2], psi_r: v[3] }
-}
-
-/// Reads a controller's input back from an `"estimated"` observation (the inverse of
-/// [`Task::observe`] in that mode, up to float32 rounding): what a policy acting on the
-/// observation alone knows.
-pub fn decode_estimated(obs: &[f32], cfg: &Config) -> Result<ControllerInput> {
-    if cfg.observation != ObservationMode::Estimated {
-        return Err(crate::error::inconsistent("", "observation", "the reference controller acts on the \"estimated\" observation"));
-    }
-    let v = unscale(obs, cfg)?;
-    let meas = measurement_of(&v);
-    let est = Estimates {
-        dxr_dot: -v[10],
-        dyr_dot: v[11],
-        psi_r_dot: v[12],
-        yaw_rate_leader: v[13],
-        heading_leader: v[3],
-        converged: [v[14] > 0.5, v[15] > 0.5, v[16] > 0.5],
-    };
-    Ok(ControllerInput { meas, est })
 }
 
 /// The measured signals' true values (for the privileged observation).
@@ -606,6 +417,7 @@ fn truth_measurement(t: &Truth) -> Measurement {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::observation::OBS_BOUND;
 
     #[test]
     fn action_mapping_round_trips_and_clips() {
@@ -618,37 +430,6 @@ mod tests {
             let back = command_to_action(action_to_command(a, &v), &v);
             assert!((back[0] - a[0]).abs() < 1e-15 && (back[1] - a[1]).abs() < 1e-15);
         }
-    }
-
-    #[test]
-    fn estimated_observation_decodes_to_the_controller_input() {
-        let cfg = Config { scenario: crate::scenario::ScenarioName::StopAndGo, ..Default::default() };
-        let mut task = Task::new(&cfg, 0).unwrap();
-        for _ in 0..300 {
-            task.step([0.05, -0.02]).unwrap();
-        }
-        let mut obs = [0f32; OBS_MAX];
-        task.observe(&mut obs);
-        let back = decode_estimated(&obs, &cfg).unwrap();
-        let want = task.input();
-        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * (1.0 + b.abs());
-        let (m, w) = (back.meas, want.meas);
-        assert!(close(m.vxl, w.vxl) && close(m.vxs, w.vxs) && close(m.rs, w.rs) && close(m.vys, w.vys));
-        assert!(close(m.dxr, w.dxr) && close(m.dyr, w.dyr) && close(m.psi_r, w.psi_r));
-        let (e, w) = (back.est, want.est);
-        assert!(close(e.dxr_dot, w.dxr_dot) && close(e.dyr_dot, w.dyr_dot) && close(e.psi_r_dot, w.psi_r_dot));
-        assert!(close(e.yaw_rate_leader, w.yaw_rate_leader) && e.converged == w.converged);
-        let measured = Config { observation: ObservationMode::Measured, ..cfg };
-        assert!(decode_estimated(&obs, &measured).unwrap_err().to_string().contains("estimated"));
-        assert!(decode_estimated(&obs[..5], &cfg).is_err());
-    }
-
-    #[test]
-    fn feature_tables_match_lengths() {
-        for m in [ObservationMode::Estimated, ObservationMode::Measured, ObservationMode::Full] {
-            assert_eq!(m.features().len(), m.len());
-        }
-        assert_eq!(ObservationMode::Estimated.len(), OBS_MAX);
     }
 
     #[test]

@@ -7,62 +7,93 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, inconsistent};
+use crate::tire::{Adhesion, TireModel, ellipse_derate, lateral_force};
 
-/// Parameters of one car. Defaults: MODEL.md's mid-size passenger car (the paper prints none).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct VehicleParams {
+/// Standard gravity [m/s^2], for the tires' normal loads.
+pub const GRAVITY: f64 = 9.81;
+
+/// Defines [`VehicleParams`] and [`VehicleOverrides`] from one list of fields, so that the
+/// overrides (the reference controller's beliefs, per-vehicle differences) can never miss a
+/// parameter.
+macro_rules! vehicle_params {
+    ($($(#[doc = $doc:literal])* $name:ident: $ty:ty = $default:expr,)*) => {
+        /// Parameters of one car. Defaults: MODEL.md's mid-size passenger car (the paper prints
+        /// none) with the paper's linear tires.
+        #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+        #[serde(default, deny_unknown_fields)]
+        pub struct VehicleParams {
+            $($(#[doc = $doc])* pub $name: $ty,)*
+        }
+
+        impl Default for VehicleParams {
+            fn default() -> Self {
+                Self { $($name: $default,)* }
+            }
+        }
+
+        /// Overrides of some [`VehicleParams`]: each field given replaces the base value, each
+        /// `None` keeps it.
+        #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+        #[serde(default, deny_unknown_fields)]
+        pub struct VehicleOverrides {
+            $($(#[doc = $doc])* pub $name: Option<$ty>,)*
+        }
+
+        impl VehicleOverrides {
+            /// `base` with these overrides applied.
+            pub fn over(&self, base: &VehicleParams) -> VehicleParams {
+                VehicleParams { $($name: self.$name.unwrap_or(base.$name),)* }
+            }
+
+            /// Whether nothing is overridden.
+            pub fn is_empty(&self) -> bool {
+                true $(&& self.$name.is_none())*
+            }
+        }
+    };
+}
+
+vehicle_params! {
     /// Mass `m` [kg].
-    pub mass: f64,
+    mass: f64 = 1500.0,
     /// Yaw moment of inertia about the CG, `Iz` [kg m^2].
-    pub yaw_inertia: f64,
+    yaw_inertia: f64 = 2500.0,
     /// CG to front axle, `lf` [m]. The follower's reference point S sits here.
-    pub lf: f64,
+    lf: f64 = 1.1,
     /// CG to rear axle, `lr` [m]. The leader's reference point Q sits here.
-    pub lr: f64,
+    lr: f64 = 1.6,
     /// Cornering stiffness of one front tire, `cf` [N/rad]; the axle gives `2 cf`.
-    pub cornering_front: f64,
+    cornering_front: f64 = 40_000.0,
     /// Cornering stiffness of one rear tire, `cr` [N/rad]; the axle gives `2 cr`.
-    pub cornering_rear: f64,
+    cornering_rear: f64 = 40_000.0,
     /// Effective longitudinal inertia `Ieff` [kg m] (`m rw + J/rw`): `Tc/Ieff` is an acceleration.
-    pub effective_inertia: f64,
+    effective_inertia: f64 = 500.0,
     /// Rolling resistance torque `Trr` [N m].
-    pub rolling_resistance: f64,
+    rolling_resistance: f64 = 60.0,
     /// Longitudinal aerodynamic drag `Cx` [kg/m].
-    pub drag_long: f64,
+    drag_long: f64 = 0.4,
     /// Lateral aerodynamic drag `Cy` [kg/m].
-    pub drag_lat: f64,
+    drag_lat: f64 = 0.5,
     /// Most negative composite torque (full braking) [N m].
-    pub torque_min: f64,
+    torque_min: f64 = -4500.0,
     /// Largest composite torque (full drive) [N m].
-    pub torque_max: f64,
+    torque_max: f64 = 2000.0,
     /// Largest front steering angle magnitude [rad].
-    pub steering_max: f64,
+    steering_max: f64 = 0.35,
     /// Speed below which the tires turn viscous [m/s]: the slip-angle denominators are
     /// floored here and the steering authority fades linearly to zero at standstill.
-    pub low_speed: f64,
+    low_speed: f64 = 1.0,
+    /// Tire model ([`crate::tire`]): `"linear"` (the paper: no friction limit), `"fiala"` or
+    /// `"pacejka"` (saturating at the road's friction, with the friction ellipse).
+    tire_model: TireModel = TireModel::Linear,
+    /// Height of the CG above the road [m], for the longitudinal load transfer
+    /// `Fx h / (lf + lr)` between the axles (0: static loads only). Friction tires only.
+    cg_height: f64 = 0.0,
 }
 
-impl Default for VehicleParams {
-    fn default() -> Self {
-        Self {
-            mass: 1500.0,
-            yaw_inertia: 2500.0,
-            lf: 1.1,
-            lr: 1.6,
-            cornering_front: 40_000.0,
-            cornering_rear: 40_000.0,
-            effective_inertia: 500.0,
-            rolling_resistance: 60.0,
-            drag_long: 0.4,
-            drag_lat: 0.5,
-            torque_min: -4500.0,
-            torque_max: 2000.0,
-            steering_max: 0.35,
-            low_speed: 1.0,
-        }
-    }
-}
+/// Why a friction setting is refused with the paper's tires.
+pub const NEEDS_FRICTION_TIRES: &str =
+    "has no effect with vehicle.tire_model = \"linear\" (the paper's tires never saturate); set vehicle.tire_model to \"fiala\" or \"pacejka\"";
 
 impl VehicleParams {
     /// Checks every field; errors name `prefix.field` and the allowed range.
@@ -88,6 +119,10 @@ impl VehicleParams {
         }
         check(p, "steering_max", self.steering_max, Interval::open_closed(0.0, 1.0))?;
         check(p, "low_speed", self.low_speed, Interval::closed(0.1, 5.0))?;
+        check(p, "cg_height", self.cg_height, Interval::closed(0.0, 2.0))?;
+        if self.tire_model == TireModel::Linear && self.cg_height > 0.0 {
+            return Err(inconsistent(p, "cg_height", NEEDS_FRICTION_TIRES));
+        }
         Ok(())
     }
 
@@ -141,8 +176,8 @@ impl VehicleState {
         Self { x: v[0], y: v[1], psi: v[2], vx: v[3], vy: v[4], r: v[5] }
     }
     /// The CG's pose.
-    pub fn pose(&self) -> crate::relative::Pose {
-        crate::relative::Pose::new(self.x, self.y, self.psi)
+    pub fn pose(&self) -> crate::pose::Pose {
+        crate::pose::Pose::new(self.x, self.y, self.psi)
     }
 
     /// Whether every component is finite.
@@ -184,11 +219,14 @@ impl Canonical {
     }
 }
 
-/// [`VehicleParams`] with the ratios the model needs precomputed, for the hot loop.
+/// [`VehicleParams`] with the ratios the model needs precomputed, for the hot loop, on a road
+/// of given [`Adhesion`] (which only the friction tires feel).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleModel {
     /// The parameters.
     pub params: VehicleParams,
+    /// The road's adhesion.
+    pub adhesion: Adhesion,
     inv_mass: f64,
     inv_low_speed: f64,
     cf2: f64,
@@ -199,14 +237,30 @@ pub struct VehicleModel {
     g2: f64,
     lf_iz: f64,
     lr_iz: f64,
+    /// `m / Ieff`: the tire force the composite torque asks for per N m.
+    m_ieff: f64,
+    /// `mu m g`: the most longitudinal force the four tires can give.
+    fx_max: f64,
+    /// Static axle loads `m g lr / L`, `m g lf / L` [N].
+    fz_static: (f64, f64),
+    /// `h / L`: load transferred per newton of longitudinal force.
+    transfer: f64,
 }
 
 impl VehicleModel {
-    /// Precomputes the ratios of `p`.
+    /// Precomputes the ratios of `p` on a dry road.
     pub fn new(p: &VehicleParams) -> Self {
+        Self::on_road(p, Adhesion::default())
+    }
+
+    /// Precomputes the ratios of `p` on a road of `adhesion`.
+    pub fn on_road(p: &VehicleParams, adhesion: Adhesion) -> Self {
         let (cf2, cr2) = (2.0 * p.cornering_front, 2.0 * p.cornering_rear);
+        let weight = p.mass * GRAVITY;
+        let l = p.wheelbase();
         Self {
             params: *p,
+            adhesion,
             inv_mass: 1.0 / p.mass,
             inv_low_speed: 1.0 / p.low_speed,
             cf2,
@@ -217,13 +271,18 @@ impl VehicleModel {
             g2: cf2 * p.lf / p.yaw_inertia,
             lf_iz: p.lf / p.yaw_inertia,
             lr_iz: p.lr / p.yaw_inertia,
+            m_ieff: p.mass / p.effective_inertia,
+            fx_max: adhesion.mu * weight,
+            fz_static: (weight * p.lr / l, weight * p.lf / l),
+            transfer: p.cg_height / l,
         }
     }
 
     /// Eq. (4) at body speeds `(vx, vy, r)`, with the low-speed regularization of MODEL.md:
     /// slip denominators floored at `low_speed`, steering authority `rho = min(1, vx/low_speed)`.
     /// Above `low_speed` this is exactly the paper's linear-tire model (with `g2 = 2 cf lf / Iz`,
-    /// not the printed `lr`).
+    /// not the printed `lr`). It is what model-based controllers believe, whatever the plant's
+    /// tires.
     #[inline(always)]
     pub fn canonical(&self, vx: f64, vy: f64, r: f64) -> Canonical {
         let p = &self.params;
@@ -243,7 +302,16 @@ impl VehicleModel {
 
     /// [`derivative`] with the model's precomputed ratios, given `(sin psi, cos psi)`.
     #[inline(always)]
-    pub fn derivative(&self, s: &VehicleState, (sin, cos): (f64, f64), cmd: &Command) -> VehicleState {
+    pub fn derivative(&self, s: &VehicleState, trig: (f64, f64), cmd: &Command) -> VehicleState {
+        match self.params.tire_model {
+            TireModel::Linear => self.derivative_linear(s, trig, cmd),
+            model => self.derivative_friction(model, s, trig, cmd),
+        }
+    }
+
+    /// The paper's linear tires, in the canonical form.
+    #[inline(always)]
+    fn derivative_linear(&self, s: &VehicleState, (sin, cos): (f64, f64), cmd: &Command) -> VehicleState {
         let c = self.canonical(s.vx, s.vy, s.r);
         VehicleState {
             x: s.vx * cos - s.vy * sin,
@@ -254,10 +322,67 @@ impl VehicleModel {
             r: c.f2 + c.g2 * cmd.steering,  // eq. (3)
         }
     }
+
+    /// The tire forces of friction tires ([`crate::tire`]) in state `s` under `cmd`: the tire
+    /// force the torque asks for, `m Tc / Ieff`, is limited to `mu m g` and split between the
+    /// axles in proportion to their loads (an ideal brake balance and all-wheel drive), the
+    /// loads shift by `Fx h / L`, and each axle's lateral force is derated by the friction
+    /// ellipse. Slip angles and the low-speed fade are the linear model's.
+    #[inline(always)]
+    pub fn tire_forces(&self, model: TireModel, s: &VehicleState, cmd: &Command) -> TireForces {
+        let p = &self.params;
+        let inv_vxe = 1.0 / s.vx.max(p.low_speed);
+        let rho = (s.vx * self.inv_low_speed).clamp(0.0, 1.0);
+        let alpha_f = rho * cmd.steering - (s.vy + p.lf * s.r) * inv_vxe;
+        let alpha_r = -(s.vy - p.lr * s.r) * inv_vxe;
+        let fx = (self.m_ieff * cmd.torque).clamp(-self.fx_max, self.fx_max);
+        let shift = fx * self.transfer;
+        let fz = ((self.fz_static.0 - shift).max(0.0), (self.fz_static.1 + shift).max(0.0));
+        let usage = fx / self.fx_max;
+        let derate = ellipse_derate(usage);
+        let weight = fz.0 + fz.1;
+        TireForces {
+            fx: (fx * fz.0 / weight, fx * fz.1 / weight),
+            fy: (
+                derate * lateral_force(model, alpha_f, self.cf2, fz.0, &self.adhesion),
+                derate * lateral_force(model, alpha_r, self.cr2, fz.1, &self.adhesion),
+            ),
+            fz,
+        }
+    }
+
+    /// The plant with friction tires: [`VehicleModel::tire_forces`], with rolling resistance,
+    /// drag and the standstill rule of the linear model.
+    #[inline(always)]
+    fn derivative_friction(&self, model: TireModel, s: &VehicleState, (sin, cos): (f64, f64), cmd: &Command) -> VehicleState {
+        let p = &self.params;
+        let f = self.tire_forces(model, s, cmd);
+        let ax = (f.fx.0 + f.fx.1) * self.inv_mass - self.trr_ieff - p.drag_long * s.vx * s.vx.abs() * self.inv_mass + s.vy * s.r;
+        VehicleState {
+            x: s.vx * cos - s.vy * sin,
+            y: s.vx * sin + s.vy * cos,
+            psi: s.r,
+            vx: if s.vx <= 0.0 && ax < 0.0 { 0.0 } else { ax },
+            vy: (f.fy.0 + f.fy.1 - p.drag_lat * s.vy * s.vy.abs()) * self.inv_mass - s.vx * s.r,
+            r: (p.lf * f.fy.0 - p.lr * f.fy.1) / p.yaw_inertia,
+        }
+    }
 }
 
-/// Time derivative of the follower's state under `cmd` (held constant): eq. (1)-(3) plus the
-/// global-frame kinematics `X' = vx cos psi - vy sin psi`, `Y' = vx sin psi + vy cos psi`.
+/// The forces of the front and rear axles `(front, rear)` [N].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TireForces {
+    /// Longitudinal forces.
+    pub fx: (f64, f64),
+    /// Lateral forces.
+    pub fy: (f64, f64),
+    /// Normal loads.
+    pub fz: (f64, f64),
+}
+
+/// Time derivative of the follower's state under `cmd` (held constant) on a dry road: eq.
+/// (1)-(3) (or the friction tires' forces) plus the global-frame kinematics
+/// `X' = vx cos psi - vy sin psi`, `Y' = vx sin psi + vy cos psi`.
 #[inline]
 pub fn derivative(s: &VehicleState, cmd: &Command, p: &VehicleParams) -> VehicleState {
     VehicleModel::new(p).derivative(s, s.psi.sin_cos(), cmd)

@@ -4,23 +4,37 @@
 use carfollow_core::batch::{Batch, BatchBuffers, TERMS_LEN};
 use carfollow_core::scenario::ScenarioName;
 use carfollow_core::sensors::Channel;
-use carfollow_core::task::{INFO_LEN, ObservationMode, OBS_MAX, Task};
+use carfollow_core::observation::{OBS_MAX, ObservationMode};
+use carfollow_core::task::{INFO_LEN, Task};
 use carfollow_core::Config;
+use carfollow_core::actuator::ActuatorParams;
+use carfollow_core::tire::{Surface, TireModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn configs() -> Vec<Config> {
     let mut noisy = Config { scenario: ScenarioName::Random, ..Default::default() };
-    noisy.sensors.lidar = Channel { noise_std: 0.05, rate_hz: 20.0 };
-    noisy.sensors.camera = Channel { noise_std: 0.02, rate_hz: 0.0 };
+    noisy.sensors.lidar = Channel { noise_std: 0.05, rate_hz: 20.0, delay: 0.08, dropout: 0.1 };
+    noisy.sensors.camera = Channel { noise_std: 0.02, dropout: 0.05, ..Default::default() };
     let mut slow = Config { scenario: ScenarioName::StopAndGo, ..Default::default() };
     slow.timing.control_hz = 20.0;
+    // Every robustness option at once: friction tires on snow with load transfer, lagging
+    // actuators, and per-episode draws.
+    let mut rough = Config { scenario: ScenarioName::Random, ..Default::default() };
+    rough.vehicle.tire_model = TireModel::Pacejka;
+    rough.vehicle.cg_height = 0.55;
+    rough.road.surface = Surface::Snow;
+    rough.actuators = ActuatorParams { torque_lag: 0.3, steering_lag: 0.1, steering_rate_max: Some(0.5), dead_time: 0.02 };
+    rough.randomize.mass = Some((1300.0, 2200.0));
+    rough.randomize.friction = Some((0.2, 0.9));
+    rough.randomize.sensor_delay = Some((0.0, 0.1));
     vec![
         Config::default(),
         Config { scenario: ScenarioName::Random, ..Default::default() },
         noisy,
         slow,
         Config { scenario: ScenarioName::Random, ..Default::default() },
+        rough,
     ]
 }
 

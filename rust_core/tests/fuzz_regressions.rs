@@ -23,7 +23,7 @@ fn replay(dir: &Path, prefix: &str) -> usize {
 #[test]
 fn seed_corpus_and_regressions_run_cleanly() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
-    assert!(replay(&root.join("corpus/config_and_step"), "seed-") >= 4);
+    assert!(replay(&root.join("corpus/config_and_step"), "seed-") >= 8);
     replay(&root.join("regressions"), "");
 }
 

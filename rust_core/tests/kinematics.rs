@@ -4,7 +4,8 @@
 //! states and inputs.
 
 use carfollow_core::integrate::rk4;
-use carfollow_core::relative::{PairMotion, Pose, Relative, geometry, rates, second_order};
+use carfollow_core::pose::Pose;
+use carfollow_core::relative::{PairMotion, Relative, geometry, rates, second_order};
 use carfollow_core::vehicle::{self, Canonical, Command, VehicleParams, VehicleState};
 use nalgebra::SVector;
 use proptest::prelude::*;

@@ -1,13 +1,17 @@
 //! Property tests over random valid configurations, scenarios and action sequences, extreme
 //! ones included (full brake and full steer at top speed, standstill, near-collision, ice-like
-//! tires, slow physics): nothing panics, the state and every observation stay finite and
+//! tires, slow physics, friction tires on every surface, lagging and delayed actuators, delayed
+//! and dropping sensors, per-episode randomisation): nothing panics, the state and every observation stay finite and
 //! inside the declared bounds, and an episode that fails physically ends with a reason.
 
 use carfollow_core::config::TimingParams;
 use carfollow_core::scenario::ScenarioName;
 use carfollow_core::sensors::Channel;
-use carfollow_core::task::{INFO_FIELDS, OBS_BOUND, OBS_MAX, ObservationMode, Task};
+use carfollow_core::observation::{OBS_BOUND, OBS_MAX, ObservationMode};
+use carfollow_core::task::{INFO_FIELDS, Task};
 use carfollow_core::Config;
+use carfollow_core::actuator::ActuatorParams;
+use carfollow_core::tire::{Surface, TireModel};
 use proptest::prelude::*;
 
 /// The diagnostics that may be infinite by definition (no closing, standing still).
@@ -19,6 +23,14 @@ fn scenario() -> impl Strategy<Value = ScenarioName> {
 
 fn mode() -> impl Strategy<Value = ObservationMode> {
     prop_oneof![Just(ObservationMode::Estimated), Just(ObservationMode::Measured), Just(ObservationMode::Full)]
+}
+
+fn tire() -> impl Strategy<Value = TireModel> {
+    prop_oneof![Just(TireModel::Linear), Just(TireModel::Fiala), Just(TireModel::Pacejka)]
+}
+
+fn surface() -> impl Strategy<Value = Surface> {
+    prop::sample::select(Surface::ALL.to_vec())
 }
 
 fn timing() -> impl Strategy<Value = TimingParams> {
@@ -38,6 +50,11 @@ prop_compose! {
         gap in prop_oneof![(1.0..3.0f64).prop_map(|g| (g, g + 1.0)), Just((15.0, 50.0))],
         top_speed in prop_oneof![Just(false), Just(true)],
         gain_scale in 0.2..5.0f64,
+        (delay, dropout) in (prop_oneof![Just(0.0), 0.0..0.3f64], prop_oneof![Just(0.0), 0.0..0.9f64]),
+        (tire, surface, cg_height) in (tire(), surface(), 0.0..1.0f64),
+        (torque_lag, steering_lag, dead_time) in (prop_oneof![Just(0.0), 0.0..1.0f64], prop_oneof![Just(0.0), 0.0..0.3f64], prop_oneof![Just(0.0), 0.0..0.2f64]),
+        steering_rate_max in prop_oneof![Just(None), (0.05..2.0f64).prop_map(Some)],
+        randomized in any::<bool>(),
     ) -> Config {
         let mut c = Config { scenario, observation, timing, ..Default::default() };
         c.vehicle.mass = mass;
@@ -45,10 +62,25 @@ prop_compose! {
         c.vehicle.cornering_front = cornering;
         c.vehicle.cornering_rear = cornering;
         c.vehicle.low_speed = low_speed;
-        c.sensors.lidar = Channel { noise_std: noise, rate_hz: rate.min(timing.physics_hz) };
-        c.sensors.camera = Channel { noise_std: noise * 0.1, rate_hz: 0.0 };
-        c.sensors.stereo = Channel { noise_std: noise * 0.01, rate_hz: 0.0 };
-        c.sensors.leader_speed = Channel { noise_std: noise, rate_hz: 0.0 };
+        c.sensors.lidar = Channel { noise_std: noise, rate_hz: rate.min(timing.physics_hz), delay, dropout };
+        c.sensors.camera = Channel { noise_std: noise * 0.1, delay, ..Default::default() };
+        c.sensors.stereo = Channel { noise_std: noise * 0.01, dropout, ..Default::default() };
+        c.sensors.leader_speed = Channel { noise_std: noise, ..Default::default() };
+        c.vehicle.tire_model = tire;
+        if tire != TireModel::Linear {
+            c.road.surface = surface;
+            c.vehicle.cg_height = cg_height;
+        }
+        c.actuators = ActuatorParams { torque_lag, steering_lag, steering_rate_max, dead_time };
+        if randomized {
+            c.randomize.mass = Some((mass * 0.8, mass * 1.5));
+            c.randomize.cornering_front = Some((cornering * 0.7, cornering));
+            c.randomize.sensor_delay = Some((0.0, 0.15));
+            c.randomize.torque_lag = Some((0.0, 0.5));
+            if tire != TireModel::Linear {
+                c.randomize.surfaces = Some(vec![Surface::Wet, Surface::Ice].into());
+            }
+        }
         c.observer.dxr.gain *= gain_scale;
         c.observer.dyr.gain *= gain_scale;
         c.random.initial_gap = gap;

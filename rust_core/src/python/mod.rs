@@ -15,9 +15,12 @@ use crate::config::{Config, deserialize};
 use crate::controller::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
 use crate::error::Error;
 use crate::paper::{Trace, check};
+use crate::randomize::EpisodeParams;
 use crate::reward::RewardTerms;
 use crate::scenario::ScenarioName;
-use crate::task::{self, INFO_FIELDS, INFO_LEN, OBS_BOUND, ObservationMode, Task, TaskState, TerminationReason};
+use crate::observation::{self, OBS_BOUND, OBS_MAX, ObservationMode};
+use crate::task::{self, INFO_FIELDS, INFO_LEN, Task, TaskState};
+use crate::termination::TerminationReason;
 
 /// A configuration from an optional dict (missing keys take their defaults), validated.
 fn config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
@@ -60,6 +63,18 @@ fn info_dict<'py>(py: Python<'py>, task: &Task) -> PyResult<Bound<'py, PyDict>> 
     Ok(d)
 }
 
+/// The episode's physical parameters as `param_<name>` entries of `d`.
+fn add_params(py: Python<'_>, d: &Bound<'_, PyDict>, task: &Task) -> PyResult<()> {
+    for (k, v) in PARAM_FIELDS.iter().zip(task.params().values()) {
+        d.set_item(PyString::intern(py, k), v)?;
+    }
+    Ok(())
+}
+
+/// `param_<name>` for every episode parameter.
+static PARAM_FIELDS: std::sync::LazyLock<Vec<String>> =
+    std::sync::LazyLock::new(|| EpisodeParams::NAMES.iter().map(|n| format!("param_{n}")).collect());
+
 /// One car-following environment (the Gymnasium env wraps it).
 #[pyclass(module = "carfollow._core")]
 struct CoreEnv {
@@ -74,10 +89,13 @@ impl CoreEnv {
         Ok(Self { task: Task::new(&config_from(config)?, seed).py()? })
     }
 
-    /// Starts an episode; returns `(observation, info)`.
+    /// Starts an episode; returns `(observation, info)`, the info with the episode's physical
+    /// parameters (`PARAM_FIELDS`) besides the diagnostics.
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
         self.task.reset(seed).py()?;
-        Ok((self.observation(py), info_dict(py, &self.task)?))
+        let info = info_dict(py, &self.task)?;
+        add_params(py, &info, &self.task)?;
+        Ok((self.observation(py), info))
     }
 
     /// One control step with a normalized action; returns
@@ -90,7 +108,7 @@ impl CoreEnv {
 
     /// The current observation.
     fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let mut obs = [0f32; task::OBS_MAX];
+        let mut obs = [0f32; OBS_MAX];
         let n = self.task.config().observation.len();
         self.task.observe(&mut obs[..n]);
         PyArray1::from_slice(py, &obs[..n])
@@ -116,6 +134,12 @@ impl CoreEnv {
     #[getter]
     fn scenario<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_python(py, self.task.sim().scenario())
+    }
+
+    /// The configuration the episode runs: the given one with its `randomize` draws.
+    #[getter]
+    fn episode_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, self.task.sim().config())
     }
 
     /// Whether the episode has ended.
@@ -222,11 +246,26 @@ impl CoreBatch {
 
 #[pymethods]
 impl CoreBatch {
+    /// `config` is one configuration dict for every env, or a list of one per env (all
+    /// observing in the same mode).
     #[new]
     #[pyo3(signature = (config, seeds, threads = 0))]
     fn new(config: Option<&Bound<'_, PyAny>>, seeds: Vec<u64>, threads: usize) -> PyResult<Self> {
+        if let Some(list) = config.and_then(|c| c.cast::<PyList>().ok()) {
+            let cfgs = list.iter().map(|c| config_from(Some(&c))).collect::<PyResult<Vec<_>>>()?;
+            if cfgs.len() != seeds.len() {
+                return Err(errors::to_py(Error::Shape { field: "config".into(), got: cfgs.len(), expected: seeds.len() }));
+            }
+            return Ok(Self { batch: Batch::new(&cfgs, &seeds, threads).py()? });
+        }
         let cfg = config_from(config)?;
         Ok(Self { batch: Batch::uniform(&cfg, &seeds, threads).py()? })
+    }
+
+    /// The episode parameters of every env, `(n, len(PARAM_FIELDS))` float64.
+    fn episode_params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let rows: Vec<f64> = self.batch.tasks().iter().flat_map(|t| t.params().values()).collect();
+        PyArray1::from_vec(py, rows).reshape([self.batch.len(), EpisodeParams::NAMES.len()])
     }
 
     /// Number of envs.
@@ -278,7 +317,7 @@ impl CoreBatch {
         self.batch.task_mut(i).py()?.set_state(st).py()
     }
 
-    /// The effective configuration.
+    /// The effective configuration (of env 0).
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_python(py, self.batch.tasks()[0].config())
@@ -307,7 +346,7 @@ impl ReferenceController {
                 format!("the reference controller acts on the \"estimated\" observation, not {:?}", cfg.observation),
             )));
         }
-        let template = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.vehicle, cfg.timing.control_dt()).py()?;
+        let template = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt()).py()?;
         Ok(Self { cfg, template })
     }
 
@@ -326,7 +365,7 @@ impl ReferenceController {
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = obs.shape()[0];
         let d = obs.shape()[1];
-        for (field, got, expected) in [("observation columns", d, task::OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], CONTROLLER_STATE_LEN), ("episode_start", episode_start.len(), n)] {
+        for (field, got, expected) in [("observation columns", d, OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], CONTROLLER_STATE_LEN), ("episode_start", episode_start.len(), n)] {
             if got != expected {
                 return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
             }
@@ -344,7 +383,7 @@ impl ReferenceController {
         let mut tr = trace.map(|t| t.readwrite());
         let mut actions = vec![0f32; 2 * n];
         for i in 0..n {
-            let input = task::decode_estimated(&o[i * d..(i + 1) * d], &self.cfg).py()?;
+            let input = observation::decode_estimated(&o[i * d..(i + 1) * d], &self.cfg).py()?;
             let mut ctl = self.template;
             let k = CONTROLLER_STATE_LEN;
             let row = &mut st[k * i..k * (i + 1)];
@@ -385,7 +424,7 @@ impl ClassicalController {
             "pd" => Longitudinal::HeadwayPd(params.map(|p| from_python::<HeadwayPdParams>(p, "pd")).transpose()?.unwrap_or_default(), cfg.spacing),
             _ => return Err(errors::to_py(crate::error::inconsistent("", "kind", format!("unknown baseline {kind:?}; allowed: idm, pd")))),
         };
-        Ok(Self { ctl: crate::classical::ClassicalController::new(law, &cfg.vehicle).py()?, cfg })
+        Ok(Self { ctl: crate::classical::ClassicalController::new(law, &cfg.controller_vehicle()).py()?, cfg })
     }
 
     /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32.
@@ -394,7 +433,7 @@ impl ClassicalController {
         let o = contiguous(&obs, "obs")?;
         let mut actions = vec![0f32; 2 * n];
         for i in 0..n {
-            let m = task::decode_measurement(&o[i * d..(i + 1) * d], &self.cfg).py()?;
+            let m = observation::decode_measurement(&o[i * d..(i + 1) * d], &self.cfg).py()?;
             let a = task::command_to_action(self.ctl.step(&m), &self.cfg.vehicle);
             actions[2 * i] = a[0] as f32;
             actions[2 * i + 1] = a[1] as f32;
@@ -452,6 +491,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("TRACE_FIELDS", PyList::new(py, ControllerTrace::NAMES)?)?;
     m.add("TERMINATION_REASONS", PyList::new(py, TerminationReason::ALL.iter().map(|r| r.name()))?)?;
     m.add("SCENARIOS", PyList::new(py, ScenarioName::ALL)?)?;
+    m.add("PARAM_FIELDS", PyList::new(py, PARAM_FIELDS.iter())?)?;
+    m.add("SURFACES", PyList::new(py, crate::tire::Surface::NAMES)?)?;
+    m.add("TIRE_MODELS", PyList::new(py, crate::tire::TireModel::ALL)?)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
     m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

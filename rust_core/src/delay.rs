@@ -1,0 +1,82 @@
+//! One transport delay, shared by the sensors, the actuators and (in platoons) V2V: a ring
+//! buffer of the last `n` samples pushed at a fixed rate, so that each push returns the sample
+//! pushed `n` pushes earlier. Allocated once, when an episode starts; stepping never allocates.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// A delay of a whole number of samples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DelayLine<T> {
+    buf: Vec<T>,
+    head: usize,
+}
+
+impl<T: Copy> DelayLine<T> {
+    /// A delay of `steps` pushes, holding `initial` until the first real sample comes out.
+    pub fn new(steps: usize, initial: T) -> Self {
+        Self { buf: vec![initial; steps], head: 0 }
+    }
+
+    /// Samples in a delay of `delay` seconds at `rate` Hz (rounded to the nearest sample).
+    pub fn steps(delay: f64, rate: f64) -> usize {
+        (delay * rate).round().max(0.0) as usize
+    }
+
+    /// The delay in samples.
+    #[allow(clippy::len_without_is_empty)] // a delay, not a container
+    pub fn len(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Pushes `x`; returns the sample pushed `len()` pushes ago (`x` itself for a zero delay).
+    #[inline]
+    pub fn push(&mut self, x: T) -> T {
+        let Some(slot) = self.buf.get_mut(self.head) else { return x };
+        let out = std::mem::replace(slot, x);
+        self.head += 1;
+        if self.head == self.buf.len() {
+            self.head = 0;
+        }
+        out
+    }
+
+    /// Forgets the history: every stored sample becomes `x`.
+    pub fn fill(&mut self, x: T) {
+        self.buf.fill(x);
+    }
+
+    /// Checks a restored line (its read position must lie inside it).
+    pub fn validate(&self, field: &str) -> Result<()> {
+        if self.head >= self.buf.len().max(1) {
+            return Err(Error::State(format!("{field}: read position {} outside a delay of {} samples", self.head, self.buf.len())));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delays_by_exactly_n_samples() {
+        let mut d = DelayLine::new(3, -1.0);
+        let out: Vec<f64> = (0..8).map(|k| d.push(k as f64)).collect();
+        assert_eq!(out, [-1.0, -1.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0]);
+        let mut zero = DelayLine::new(0, 0.0);
+        assert_eq!(zero.push(7.0), 7.0);
+        assert_eq!(DelayLine::<f64>::steps(0.1, 1000.0), 100);
+        assert_eq!(DelayLine::<f64>::steps(0.0004, 1000.0), 0);
+    }
+
+    #[test]
+    fn a_corrupted_read_position_is_an_error() {
+        let mut d = DelayLine::new(2, 0.0);
+        d.validate("x").unwrap();
+        d.head = 2;
+        assert!(d.validate("sensors.lidar").unwrap_err().to_string().contains("sensors.lidar"));
+        DelayLine::new(0, 0.0).validate("x").unwrap();
+    }
+}
