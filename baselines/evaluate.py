@@ -9,11 +9,11 @@ runs on the env configuration it was trained with (its ``model.json``), the othe
 defaults; the scenarios are the same either way, and returns are per second of driving, so
 they compare across control rates.
 
-Metrics per policy and task (mean over episodes): return; spacing-error rms [m]; max |accel|
-[m/s^2]; jerk rms [m/s^3]; min time-to-collision over all episodes [s] (0 if any collided);
-collisions and other failures (counts);
-lateral-offset rms [m]; steering total variation per second [rad/s] (chattering); the dxr'
-observer's rms error after 3 s [m/s]. Writes ``evaluation.md``, ``evaluation.json`` and
+Metrics per policy and task (mean over episodes; ``carfollow.evaluation``): return; spacing-error
+rms [m]; max |accel| [m/s^2]; jerk rms [m/s^3]; min time-to-collision over all episodes [s] (0 if
+any collided); collisions and other failures (counts); lateral-offset rms [m]; steering total
+variation per second [rad/s] (chattering); the dxr' observer's rms error after 3 s [m/s] and the
+fraction of that time with all observers converged. Writes ``evaluation.md``, ``evaluation.json`` and
 ``evaluation.png`` into ``--out``.
 """
 
@@ -23,83 +23,16 @@ import argparse
 import json
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
 import carfollow
-from carfollow import _core
-from carfollow.policies import make_policy, model_env_kwargs
-
-SEED0 = 10_000
-TASKS = {
-    "Random-v0 (held out)": "carfollow/Random-v0",
-    "LaneChange-v0": "carfollow/LaneChange-v0",
-    "StopAndGo-v0": "carfollow/StopAndGo-v0",
-}
-METRICS = {
-    "return": "return",
-    "spacing_rms": "spacing err rms [m]",
-    "max_abs_accel": "max abs accel [m/s²]",
-    "jerk_rms": "jerk rms [m/s³]",
-    "min_ttc": "min TTC [s]",
-    "collisions": "collisions",
-    "failures": "other failures",
-    "lateral_rms": "lateral rms [m]",
-    "steering_tv": "steering TV [rad/s]",
-    "observer_rms": "dxr' obs. err [m/s]",
-}
-_F = {name: i for i, name in enumerate(_core.INFO_FIELDS)}
+from carfollow.evaluation import METRICS, SEED0, TASKS, rollouts, summarize
 
 
-def run(spec: str, env_id: str, seeds: list[int]) -> dict[str, float]:
-    """Runs one episode per seed, in parallel in the native vector env; the metrics' means."""
-    n = len(seeds)
-    vec = carfollow.CarFollowVectorEnv(
-        num_envs=n, scenario=gym.spec(env_id).kwargs["scenario"], **model_env_kwargs(spec)
-    )
-    policy = make_policy(spec, vec)
-    obs, info = vec.reset(seed=seeds)
-    dt = 1.0 / vec.config["timing"]["control_hz"]
-    active = np.ones(n, bool)
-    acc = {k: np.zeros(n) for k in ("ret", "e2", "jerk2", "lat2", "tv", "obs2", "steps", "obs_steps")}
-    max_accel, min_ttc = np.zeros(n), np.full(n, np.inf)
-    reason = np.full(n, None, dtype=object)
-    prev_steer = info["steering"].copy()
-    state = None
-    while active.any():
-        action, state = policy.predict(obs, state=state, deterministic=True)
-        obs, reward, terminated, truncated, info = vec.step(action)
-        a = active
-        acc["ret"][a] += reward[a]
-        acc["e2"][a] += info["spacing_error"][a] ** 2
-        acc["jerk2"][a] += info["jerk"][a] ** 2
-        acc["lat2"][a] += info["lateral_offset"][a] ** 2
-        acc["tv"][a] += np.abs(info["steering"] - prev_steer)[a]
-        late = a & (info["t"] >= 3.0)
-        acc["obs2"][late] += info["dxr_dot_error"][late] ** 2
-        acc["obs_steps"][late] += 1
-        acc["steps"][a] += 1
-        max_accel[a] = np.maximum(max_accel[a], np.abs(info["accel"][a]))
-        min_ttc[a] = np.minimum(min_ttc[a], info["ttc"][a])
-        prev_steer = info["steering"].copy()
-        ended = a & (terminated | truncated)
-        reason[ended] = info["termination_reason"][ended]
-        active = active & ~ended
-    steps = acc["steps"]
-    return {
-        "return": float(np.mean(acc["ret"])),
-        "return_std": float(np.std(acc["ret"])),
-        "spacing_rms": float(np.mean(np.sqrt(acc["e2"] / steps))),
-        "max_abs_accel": float(np.mean(max_accel)),
-        "jerk_rms": float(np.mean(np.sqrt(acc["jerk2"] / steps))),
-        "min_ttc": float(max(0.0, np.min(min_ttc))),  # 0: a collision
-        "collisions": int(np.sum(reason == "collision")),
-        "failures": int(np.sum([r not in (None, "collision") for r in reason])),
-        "lateral_rms": float(np.mean(np.sqrt(acc["lat2"] / steps))),
-        "steering_tv": float(np.mean(acc["tv"] / (steps * dt))),
-        "observer_rms": float(np.mean(np.sqrt(acc["obs2"] / np.maximum(acc["obs_steps"], 1)))),
-        "episodes": n,
-    }
+def run(spec: str, scenario: str, seeds: list[int]) -> dict[str, float]:
+    """One episode per seed of ``scenario``, in parallel in the native vector env; the metrics'
+    means (``carfollow.evaluation.summarize``)."""
+    return summarize(rollouts(spec, [scenario] * len(seeds), seeds))
 
 
 def label(spec: str) -> str:
@@ -160,7 +93,7 @@ def main() -> None:
     results: dict[str, dict[str, dict[str, float]]] = {}
     for spec in args.policies:
         results[label(spec)] = {
-            task: run(spec, env_id, seeds if "Random" in env_id else [0]) for task, env_id in TASKS.items()
+            task: run(spec, scenario, seeds if scenario == "random" else [0]) for task, scenario in TASKS.items()
         }
         print(f"evaluated {label(spec)}")
     args.out.mkdir(parents=True, exist_ok=True)

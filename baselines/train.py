@@ -16,15 +16,16 @@ second, where SAC and TD3 manage about 100 (one gradient step per transition). D
 a discount of 0.99 a 5 s horizon, about the time constants of car following. Returns are
 comparable across control rates: the reward is per second of driving.
 
-A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` and
-``hyperparameters`` (merged over the defaults); ``--set KEY=VALUE`` overrides one
-hyperparameter (VALUE is read as YAML).
+A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` (any of the env's
+configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
+``hyperparameters`` (merged over the defaults); ``--domain-randomization`` merges the ranges that
+span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
+``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML).
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import csv
 import json
 import time
@@ -32,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import evaluate  # the sibling script: one way of running episodes and scoring them
+import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
@@ -40,6 +42,8 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 import carfollow
+from carfollow.benchmark import DOMAIN_RANDOMIZATION
+from carfollow.env import merge_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
 
 ALGOS = {"ppo": PPO, "sac": SAC, "td3": TD3}
@@ -115,27 +119,22 @@ class FixedSeeds(VecEnvWrapper):
         return self.venv.step_wait()
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def settings(args: argparse.Namespace) -> dict[str, Any]:
     """The run's settings: defaults, then the YAML file, then the command line."""
     file: dict[str, Any] = yaml.safe_load(args.config.read_text()) if args.config else {}
     algo = args.algo or file.get("algo", "ppo")
     if algo not in ALGOS:
         raise SystemExit(f"--algo must be one of {sorted(ALGOS)}, got {algo!r}")
-    s = _merge({"algo": algo, "env": "carfollow/Random-v0", "env_kwargs": ENV_KWARGS, **DEFAULTS[algo]}, file)
+    s = merge_sections({"algo": algo, "env": "carfollow/Random-v0", "env_kwargs": ENV_KWARGS, **DEFAULTS[algo]}, file)
     s["algo"] = algo
     if args.env:
         s["env"] = args.env
     if args.n_envs:
         s["n_envs"] = args.n_envs
+    if args.domain_randomization:
+        s["env_kwargs"] = merge_sections(s["env_kwargs"], DOMAIN_RANDOMIZATION)
     if args.env_kwargs:
-        s["env_kwargs"] = _merge(s["env_kwargs"], json.loads(args.env_kwargs))
+        s["env_kwargs"] = merge_sections(s["env_kwargs"], json.loads(args.env_kwargs))
     for item in args.set or []:
         key, _, value = item.partition("=")
         if not key or not _:
@@ -155,7 +154,8 @@ def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | Non
 def reference_return(env_id: str, episodes: int) -> float:
     """The sliding-mode reference's mean return on the evaluation episodes (at its own, default
     rates: returns are per second of driving, so they compare)."""
-    return evaluate.run("smc", env_id, [EVAL_SEED + i for i in range(episodes)])["return"]
+    scenario = gym.spec(env_id).kwargs["scenario"]
+    return evaluate.run("smc", scenario, [EVAL_SEED + i for i in range(episodes)])["return"]
 
 
 def learning_curve(out: Path, reference: float | None = None) -> None:
@@ -246,6 +246,11 @@ def main() -> None:
     p.add_argument("--timesteps", type=int, default=600_000, help="environment steps (default 600000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, help="envs in the batch (default per algorithm)")
+    p.add_argument(
+        "--domain-randomization",
+        action="store_true",
+        help="train over the ranges that span the benchmark's conditions (carfollow.benchmark.DOMAIN_RANDOMIZATION)",
+    )
     p.add_argument("--env-kwargs", help='JSON overrides of the env configuration, e.g. \'{"observation": "full"}\'')
     p.add_argument("--config", type=Path, help="YAML file with algo, env, n_envs, env_kwargs, hyperparameters")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one hyperparameter")

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 import carfollow
-from carfollow.cli import main, run_episode
+from carfollow.cli import main
+from carfollow.episode import run_episode
 from carfollow.policies import RandomPolicy, load_model
 
 ROOT = Path(__file__).resolve().parent.parent

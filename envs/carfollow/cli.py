@@ -8,95 +8,34 @@ carfollow reproduce --out DIR
 
 carfollow simulate --env ID --policy smc|idm|pd|random|PATH.zip --seed N --out FILE
     Runs one episode of a policy and writes its time series as CSV.
+
+carfollow benchmark --policies smc idm pd random PATH.zip 'LABEL=GLOB' ... [--episodes N]
+                    [--conditions NAME ...] --out DIR
+    Plays every policy in every condition of the benchmark suite (nominal, noisy_sensors,
+    sensor_delay, actuator_lag, heavy_vehicle, model_mismatch, wet, snow, ice, all_combined)
+    on the same held-out episodes; writes leaderboard.md, leaderboard.json and heat maps of
+    the score and of the failure rate.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
 
 import carfollow
 from carfollow import _core
-from carfollow.policies import TRACE_FIELDS, SlidingModePolicy, make_policy, model_env_kwargs
+from carfollow.episode import Episode, run_episode
+from carfollow.policies import SlidingModePolicy, make_policy, model_env_kwargs
 
-__all__ = ["Episode", "main", "reproduce", "run_episode"]
+__all__ = ["main", "reproduce"]
 
 MANEUVERS = {"lane_change": "carfollow/LaneChange-v0", "stop_and_go": "carfollow/StopAndGo-v0"}
-
-
-@dataclass
-class Episode:
-    """One episode: a row of ``INFO_FIELDS`` per control step (the first is the reset state),
-    the action and reward that led to each row (the first row has none: NaN), and, for the
-    reference controller, its internal signals at each row."""
-
-    rows: list[list[float]] = field(default_factory=list)
-    actions: list[list[float]] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
-    traces: list[list[float]] = field(default_factory=list)
-    termination_reason: str | None = None
-
-    def array(self) -> np.ndarray:
-        return np.asarray(self.rows, dtype=np.float64)
-
-    def column(self, name: str) -> np.ndarray:
-        return self.array()[:, _core.INFO_FIELDS.index(name)]
-
-    @property
-    def episode_return(self) -> float:
-        return float(np.nansum(self.rewards))
-
-    def write_csv(self, path: Path) -> None:
-        with path.open("w", newline="") as f:
-            w = csv.writer(f)
-            trace_cols = list(TRACE_FIELDS) if self.traces else []
-            w.writerow([*_core.INFO_FIELDS, "reward", "action_torque", "action_steering", *trace_cols])
-            for k, row in enumerate(self.rows):
-                trace = self.traces[k] if self.traces else []
-                w.writerow([*row, self.rewards[k], *self.actions[k], *trace])
-
-
-def _row(info: dict[str, Any]) -> list[float]:
-    return [float(info[k]) for k in _core.INFO_FIELDS]
-
-
-def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int, progress: str | None = None) -> Episode:
-    """Runs ``policy`` on ``env`` from ``reset(seed=seed)`` to the end of the episode."""
-    ep = Episode()
-    obs, info = env.reset(seed=seed)
-    if hasattr(policy, "reset"):
-        policy.reset()
-    ep.rows.append(_row(info))
-    ep.actions.append([np.nan, np.nan])
-    ep.rewards.append(np.nan)
-    total = env.spec.max_episode_steps if env.spec is not None else None
-    traced = isinstance(policy, SlidingModePolicy)
-    with tqdm(total=total, desc=progress, unit="step", disable=progress is None, leave=False) as bar:
-        while True:
-            action, _ = policy.predict(obs, deterministic=True)
-            if traced:
-                ep.traces.append(list(policy.last_trace[0]))
-            obs, reward, terminated, truncated, info = env.step(action)
-            ep.rows.append(_row(info))
-            ep.actions.append([float(a) for a in np.asarray(action).reshape(2)])
-            ep.rewards.append(float(reward))
-            bar.update()
-            if terminated or truncated:
-                break
-    if traced:  # the controller's signals at the final state, for plots
-        policy.predict(obs)
-        ep.traces.append(list(policy.last_trace[0]))
-    ep.termination_reason = info["termination_reason"]
-    return ep
 
 
 def _rms_after(ep: Episode, est: str, true: str, t0: float = 3.0) -> float:
@@ -183,6 +122,24 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from carfollow import benchmark
+
+    if args.list:
+        for name, c in benchmark.CONDITIONS.items():
+            print(f"{name:16s} {c.description}")
+        return 0
+    if args.out is None:
+        raise carfollow.ConfigError("--out is required (the directory for the leaderboard)")
+    data = benchmark.run(benchmark.parse_policies(args.policies), args.conditions, args.episodes, not args.quiet)
+    paths = benchmark.write(data, args.out)
+    md = paths[1].read_text()
+    print(md[: md.index("## Failures")].rstrip())
+    print(f"\n{len(data['results'])} policies x {len(data['conditions'])} conditions in {data['seconds']} s; wrote "
+          f"{', '.join(p.name for p in paths)} to {args.out}")  # fmt: skip
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="carfollow", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -200,6 +157,15 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--out", type=Path, required=True, help="CSV file to write")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(run=_cmd_simulate)
+    b = sub.add_parser("benchmark", help="rank policies across the robustness conditions: leaderboard and heat maps")
+    b.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"],
+                   help="smc, idm, pd, random, PATH.zip, or 'LABEL=GLOB' for several runs of one policy")  # fmt: skip
+    b.add_argument("--episodes", type=int, default=20, help="held-out Random-v0 episodes per condition (default 20)")
+    b.add_argument("--conditions", nargs="+", metavar="NAME", help="a subset of the suite (default: all)")
+    b.add_argument("--out", type=Path, help="output directory")
+    b.add_argument("--list", action="store_true", help="list the conditions and exit")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(run=_cmd_benchmark)
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
@@ -14,7 +15,7 @@ from carfollow.errors import ConfigError, ShapeError
 if TYPE_CHECKING:
     from carfollow.render import Renderer
 
-__all__ = ["CarFollowEnv", "as_action", "config_dict", "episode_seed", "episode_steps", "make"]
+__all__ = ["CarFollowEnv", "as_action", "config_dict", "episode_seed", "episode_steps", "make", "merge_sections"]
 
 #: Sections of the configuration, each a dict of overrides (see ``carfollow.default_config()``).
 SECTIONS = tuple(k for k in _core.default_config() if k not in ("scenario", "observation"))
@@ -31,6 +32,15 @@ def config_dict(scenario: str, observation: str, sections: dict[str, Any]) -> di
             raise ConfigError(f"{name} must be a dict of overrides, got {type(value).__name__}")
         cfg[name] = value
     return cfg
+
+
+def merge_sections(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` merged into a copy of ``base``, nested dicts key by key (configuration sections
+    and their sub-dicts), anything else replaced."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        out[k] = merge_sections(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
 
 
 def episode_seed(rng: np.random.Generator) -> int:

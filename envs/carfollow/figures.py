@@ -10,7 +10,7 @@ import numpy as np
 from carfollow.policies import TRACE_FIELDS
 
 if TYPE_CHECKING:
-    from carfollow.cli import Episode
+    from carfollow.episode import Episode
 
 __all__ = ["paper_figures"]
 

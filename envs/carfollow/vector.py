@@ -48,7 +48,7 @@ class Batch:
     def __init__(
         self,
         num_envs: int,
-        scenario: str,
+        scenario: str | Sequence[str],
         observation: str,
         threads: int,
         max_episode_steps: int | None,
@@ -60,7 +60,13 @@ class Batch:
             raise ConfigError(f"max_episode_steps = {max_episode_steps!r}; allowed: None or an integer >= 1")
         _check_sections(sections)
         self.n = int(num_envs)
-        self.core = _core.CoreBatch(config_dict(scenario, observation, sections), [0] * self.n, threads)
+        if isinstance(scenario, str):
+            config: dict[str, Any] | list[dict[str, Any]] = config_dict(scenario, observation, sections)
+        else:
+            if len(scenario) != self.n:
+                raise ShapeError(f"scenario has {len(scenario)} entries, expected one per env ({self.n})")
+            config = [config_dict(s, observation, sections) for s in scenario]
+        self.core = _core.CoreBatch(config, [0] * self.n, threads)
         self.config: dict[str, Any] = self.core.config
         self.features = _core.features(self.config["observation"])
         self.single_observation_space = spaces.Box(-_core.OBS_BOUND, _core.OBS_BOUND, (len(self.features),), np.float32)
@@ -145,8 +151,9 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     Made by ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point", **kwargs)``
     with the keyword arguments of :class:`carfollow.CarFollowEnv`, plus ``threads`` (0: one per
-    core). ``reset(seed=s)`` seeds env ``i`` with ``s + i``: env ``i`` then gives exactly the
-    numbers of ``gym.make(id, **kwargs)`` reset with ``seed=s + i`` and fed the same actions.
+    core); ``scenario`` may also be a list of one scenario per env. ``reset(seed=s)`` seeds env
+    ``i`` with ``s + i``: env ``i`` then gives exactly the numbers of ``gym.make(id, **kwargs)``
+    reset with ``seed=s + i`` and fed the same actions.
     """
 
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -154,7 +161,7 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def __init__(
         self,
         num_envs: int = 1,
-        scenario: str = "lane_change",
+        scenario: str | Sequence[str] = "lane_change",
         observation: str = "estimated",
         render_mode: str | None = None,
         max_episode_steps: int | None = None,

@@ -1,5 +1,6 @@
 //! Control-step throughput at the default rates (control 100 Hz, physics 1 kHz: 10 RK4
-//! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024.
+//! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024;
+//! and one pair under each robustness option, whose cost the default path must not pay.
 //!
 //! cargo bench -p carfollow-core --bench step
 
@@ -7,6 +8,9 @@ use std::hint::black_box;
 
 use carfollow_core::batch::{Batch, BatchBuffers};
 use carfollow_core::scenario::ScenarioName;
+use carfollow_core::actuator::ActuatorParams;
+use carfollow_core::sensors::Channel;
+use carfollow_core::tire::{Surface, TireModel};
 use carfollow_core::{Config, Task};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
@@ -20,22 +24,44 @@ fn cfg() -> Config {
 /// scenario each) are part of the measured cost, as in training.
 const ACTION: [f64; 2] = [0.02, 0.0];
 
+/// The robustness options, one at a time and all together.
+fn variants() -> Vec<(&'static str, Config)> {
+    let mut friction = cfg();
+    friction.vehicle.tire_model = TireModel::Pacejka;
+    friction.vehicle.cg_height = 0.55;
+    friction.road.surface = Surface::Wet;
+    let mut actuators = cfg();
+    actuators.actuators = ActuatorParams { torque_lag: 0.3, steering_lag: 0.1, steering_rate_max: Some(0.5), dead_time: 0.05 };
+    let mut sensors = cfg();
+    sensors.sensors.lidar = Channel { noise_std: 0.1, rate_hz: 20.0, delay: 0.08, dropout: 0.05 };
+    sensors.sensors.camera = Channel { noise_std: 0.05, delay: 0.1, ..Default::default() };
+    let mut randomized = friction;
+    randomized.actuators = actuators.actuators;
+    randomized.sensors = sensors.sensors;
+    randomized.randomize.mass = Some((1300.0, 2400.0));
+    randomized.randomize.friction = Some((0.3, 1.0));
+    randomized.randomize.sensor_delay = Some((0.0, 0.1));
+    vec![("task_step", cfg()), ("task_step_pacejka", friction), ("task_step_actuators", actuators), ("task_step_sensors", sensors), ("task_step_all_randomized", randomized)]
+}
+
 fn single(c: &mut Criterion) {
     let mut g = c.benchmark_group("single");
     g.throughput(Throughput::Elements(1));
-    let mut task = Task::new(&cfg(), 1).unwrap();
-    let mut obs = [0f32; 17];
-    g.bench_function("task_step", |b| {
-        b.iter(|| {
-            if task.done() {
-                let seed = task.state().episode.seed + 1;
-                task.reset(seed).unwrap();
-            }
-            let o = task.step(black_box(ACTION)).unwrap();
-            task.observe(&mut obs);
-            black_box((o, task.info_values()));
-        })
-    });
+    for (name, cfg) in variants() {
+        let mut task = Task::new(&cfg, 1).unwrap();
+        let mut obs = [0f32; 17];
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                if task.done() {
+                    let seed = task.state().episode.seed + 1;
+                    task.reset(seed).unwrap();
+                }
+                let o = task.step(black_box(ACTION)).unwrap();
+                task.observe(&mut obs);
+                black_box((o, task.info_values()));
+            })
+        });
+    }
     g.finish();
 }
 

@@ -7,9 +7,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, inconsistent, join};
 use crate::randomize::unit;
-use crate::tire::{Adhesion, Surface};
+use crate::tire::{Adhesion, Surface, TireModel};
 use crate::leader::{HeadingProfile, HeadingStep, LeaderPath, LeaderState, SpeedProfile, StepKind};
-use crate::vehicle::{VehicleParams, VehicleState};
+use crate::vehicle::{GRAVITY, VehicleParams, VehicleState};
 
 /// The road: straight lanes along the leader's path, numbered from the right (lane 0, `Y = 0`
 /// at the start) to the left, and its surface.
@@ -194,7 +194,25 @@ fn check_weights(prefix: &str, name: &str, w: (f64, f64, f64)) -> Result<()> {
     Ok(())
 }
 
+/// Fractions of the road's grip `mu g` the random leader uses on a friction-limited road: hard
+/// braking, ordinary decelerations, and accelerations and cornering.
+pub const GRIP_USE: (f64, f64, f64) = (0.9, 0.7, 0.5);
+
 impl RandomScenarioParams {
+    /// The bounds capped to a leader driving on a road of grip `grip` = `mu g` [m/s^2]
+    /// ([`GRIP_USE`]).
+    pub fn within_grip(&self, grip: f64) -> Self {
+        let cap = |(lo, hi): (f64, f64), c: f64| (lo.min(c), hi.min(c));
+        let (hard, ordinary, gentle) = (GRIP_USE.0 * grip, GRIP_USE.1 * grip, GRIP_USE.2 * grip);
+        Self {
+            hard_brake: cap(self.hard_brake, hard),
+            decel: cap(self.decel, ordinary),
+            accel: cap(self.accel, gentle),
+            lateral_accel_max: self.lateral_accel_max.min(gentle),
+            ..*self
+        }
+    }
+
     /// Checks every bound.
     pub fn validate(&self, p: &str) -> Result<()> {
         check(p, "duration", self.duration, Interval::closed(1.0, 3600.0))?;
@@ -292,9 +310,18 @@ impl Scenario {
         })
     }
 
-    /// A random leader behaviour within `p`, fixed by `seed` (bit for bit).
+    /// A random leader behaviour within `p`, fixed by `seed` (bit for bit). On a road whose
+    /// friction the tires feel (`vehicle.tire_model` not linear), the leader, a car on the same
+    /// road, stays within its grip ([`RandomScenarioParams::within_grip`]).
     pub fn random(vehicle: &VehicleParams, road: &RoadParams, p: &RandomScenarioParams, seed: u64) -> Result<Self> {
         p.validate("random")?;
+        let limited;
+        let p = if vehicle.tire_model == TireModel::Linear {
+            p
+        } else {
+            limited = p.within_grip(road.adhesion().mu * GRAVITY);
+            &limited
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut draw = Gen { rng: &mut rng };
         let speed = draw.speed_profile(p)?;
@@ -531,6 +558,22 @@ mod tests {
             }
         }
         assert!(saw_stop && saw_lane_change && saw_curve);
+    }
+
+    #[test]
+    fn on_ice_the_random_leader_stays_within_its_grip() {
+        let vehicle = VehicleParams { tire_model: TireModel::Pacejka, ..Default::default() };
+        let road = RoadParams { surface: Surface::Ice, ..Default::default() };
+        let p = RandomScenarioParams::default();
+        let grip = 0.1 * GRAVITY;
+        for seed in 0..100 {
+            let sc = Scenario::random(&vehicle, &road, &p, seed).unwrap();
+            let k = sc.leader.speed.knots();
+            for w in k.windows(2) {
+                let a = (w[1].1 - w[0].1) / (w[1].0 - w[0].0);
+                assert!(a >= -0.9 * grip - 1e-9 && a <= 0.5 * grip + 1e-9, "seed {seed}: {a}");
+            }
+        }
     }
 
     #[test]

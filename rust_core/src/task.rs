@@ -152,13 +152,20 @@ impl Task {
     /// A task at the start of an episode of `cfg.scenario` with `seed`.
     pub fn new(cfg: &Config, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let scenario = Scenario::build(cfg.scenario, &cfg.vehicle, &cfg.road, &cfg.random, seed)?;
-        Self::with_scenario(cfg, scenario, seed)
+        let (episode, params) = episode_config(cfg, seed);
+        // On the episode's road: a random leader stays within the grip it draws.
+        let scenario = Scenario::build(cfg.scenario, &episode.vehicle, &episode.road, &cfg.random, seed)?;
+        Self::start(cfg, episode, params, scenario, seed)
     }
 
     /// A task on a given scenario (e.g. a user-scripted leader).
     pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
+        cfg.validate()?;
         let (episode, params) = episode_config(cfg, seed);
+        Self::start(cfg, episode, params, scenario, seed)
+    }
+
+    fn start(cfg: &Config, episode: Config, params: EpisodeParams, scenario: Scenario, seed: u64) -> Result<Self> {
         let sim = Sim::new(&episode, scenario, noise_seed(seed))?;
         let truth = sim.truth();
         let prev_accel = truth.accel;

@@ -1,0 +1,366 @@
+"""The benchmark across conditions: a fixed, versioned suite of named conditions (the paper's
+nominal case and the ways the world departs from it), each played on the same held-out
+episodes by every policy, ranked in a leaderboard.
+
+Each condition is a set of configuration sections over the defaults. Every policy plays, in
+every condition, the held-out ``Random-v0`` episodes (seeds ``SEED0 ...``) and the paper's two
+maneuvers, over the native vector env. A saved model acts at its trained control rate and on
+its trained observation; everything else is the condition's. The built-in controllers believe
+the nominal car (``controller.model``), whatever the condition does to the plant.
+
+Scores: ``score`` is the return per second of episode in percent (100: every second driven
+without cost; a failure's penalty can make it negative), averaged over the episodes. Several
+runs of one policy (training seeds, ``label=glob`` on the command line) are aggregated with
+rliable: the mean and the interquartile mean (IQM) of the per-episode scores of all runs, with
+95% stratified-bootstrap confidence intervals over runs; failures are counted over all runs'
+episodes.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from carfollow.env import merge_sections
+from carfollow.errors import ConfigError
+from carfollow.evaluation import SEED0, rollouts, summarize
+from carfollow.policies import POLICIES, load_model
+
+__all__ = [
+    "CONDITIONS",
+    "DOMAIN_RANDOMIZATION",
+    "SUITE_VERSION",
+    "Condition",
+    "episodes",
+    "parse_policies",
+    "run",
+    "write",
+]
+
+#: Bumped whenever a condition or the episode set changes: results of different versions do not
+#: compare.
+SUITE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A named departure from the nominal world."""
+
+    description: str
+    sections: Mapping[str, Any]
+
+
+#: Automotive sensors at their usual rates with noise (1 sigma): radar-like gap and leader speed
+#: at 20 Hz, camera and stereo vision at 30 Hz, odometry and IMU at 100 Hz.
+NOISY_SENSORS = {
+    "leader_speed": {"noise_std": 0.1, "rate_hz": 20},
+    "follower_speed": {"noise_std": 0.02, "rate_hz": 100},
+    "heading": {"noise_std": 0.002, "rate_hz": 100},
+    "yaw_rate": {"noise_std": 0.002, "rate_hz": 100},
+    "lateral_speed": {"noise_std": 0.02, "rate_hz": 100},
+    "lidar": {"noise_std": 0.1, "rate_hz": 20},
+    "camera": {"noise_std": 0.05, "rate_hz": 30},
+    "stereo": {"noise_std": 0.005, "rate_hz": 30},
+}
+#: Perception latency: radar-like 80 ms, camera pipelines 100 ms.
+SENSOR_DELAYS = {
+    "leader_speed": {"delay": 0.08},
+    "lidar": {"delay": 0.08},
+    "camera": {"delay": 0.1},
+    "stereo": {"delay": 0.1},
+}
+#: A production ACC's powertrain and an electric power steering.
+ACTUATOR_LAGS = {"torque_lag": 0.3, "steering_lag": 0.1, "steering_rate_max": 0.5, "dead_time": 0.05}
+NOMINAL_MODEL = {"mass": 1500.0, "yaw_inertia": 2500.0, "effective_inertia": 500.0}
+HEAVY = {"mass": 2000.0, "yaw_inertia": 3300.0, "effective_inertia": 2000.0 / 1500.0 * 500.0}
+MISMATCHED_MODEL = {
+    "mass": 1300.0,
+    "effective_inertia": 1300.0 / 1500.0 * 500.0,
+    "cornering_front": 52_000.0,
+    "cornering_rear": 52_000.0,
+}
+
+
+def _surface(name: str) -> dict[str, Any]:
+    return {"vehicle": {"tire_model": "pacejka"}, "road": {"surface": name}}
+
+
+def _combined(*parts: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for p in parts:
+        out = merge_sections(out, dict(p))
+    return out
+
+
+_base: dict[str, Condition] = {
+    "nominal": Condition("the paper's world: linear tires, ideal sensors and actuators", {}),
+    "noisy_sensors": Condition(
+        "sensor noise at automotive rates (gap 0.1 m and leader speed 0.1 m/s at 20 Hz, camera 5 cm and "
+        "stereo 5 mrad at 30 Hz, odometry and IMU at 100 Hz)",
+        {"sensors": NOISY_SENSORS},
+    ),
+    "sensor_delay": Condition(
+        "perception latency: gap and leader speed 80 ms, camera and stereo 100 ms", {"sensors": SENSOR_DELAYS}
+    ),
+    "actuator_lag": Condition(
+        "torque lag 0.3 s, steering lag 0.1 s, steering rate <= 0.5 rad/s, 50 ms dead time",
+        {"actuators": ACTUATOR_LAGS},
+    ),
+    "heavy_vehicle": Condition(
+        "a 2000 kg car (Iz 3300 kg m^2, inertia scaled) with the same brakes and engine; the controllers "
+        "believe the nominal 1500 kg",
+        {"vehicle": HEAVY, "controller": {"model": NOMINAL_MODEL}},
+    ),
+    "model_mismatch": Condition(
+        "the controllers believe a car 200 kg lighter with tires 30% stiffer than the plant",
+        {"controller": {"model": MISMATCHED_MODEL}},
+    ),
+    "wet": Condition("Magic Formula tires on a wet road (peak mu 0.82)", _surface("wet")),
+    "snow": Condition("Magic Formula tires on packed snow (peak mu 0.3)", _surface("snow")),
+    "ice": Condition("Magic Formula tires on ice (peak mu 0.1)", _surface("ice")),
+}
+
+#: The suite: name -> condition, in leaderboard order.
+CONDITIONS: dict[str, Condition] = {
+    **_base,
+    "all_combined": Condition(
+        "noisy and delayed sensors, lagging actuators, the heavy car, the mismatched model and a wet road",
+        _combined(
+            *(_base[k].sections for k in ("noisy_sensors", "sensor_delay", "actuator_lag")),
+            {"vehicle": HEAVY, "controller": {"model": MISMATCHED_MODEL}},
+            _surface("wet"),
+        ),  # fmt: skip
+    ),
+}
+
+#: Domain randomisation over ranges that span the suite's conditions, for training
+#: (``baselines/train.py --domain-randomization``): friction tires on any of the four surfaces,
+#: the noisy sensors' rates with their noise scaled by 0 to 1.5, perception delays up to
+#: 120 ms, torque and steering lags, and the car's mass, yaw inertia and tires.
+DOMAIN_RANDOMIZATION: dict[str, Any] = {
+    "vehicle": {"tire_model": "pacejka"},
+    "sensors": NOISY_SENSORS,
+    "randomize": {
+        "mass": [1300.0, 2100.0],
+        "yaw_inertia": [2200.0, 3500.0],
+        "cornering_front": [32_000.0, 52_000.0],
+        "cornering_rear": [32_000.0, 52_000.0],
+        "surfaces": ["dry", "wet", "snow", "ice"],
+        "sensor_noise_scale": [0.0, 1.5],
+        "sensor_delay": [0.0, 0.12],
+        "torque_lag": [0.0, 0.4],
+        "steering_lag": [0.0, 0.15],
+    },
+}
+
+#: The paper's maneuvers played in every condition beside the random episodes.
+MANEUVERS = ("lane_change", "stop_and_go")
+
+
+def episodes(n: int) -> tuple[list[str], list[int]]:
+    """The held-out episode set: ``n`` Random-v0 seeds from ``SEED0`` and both maneuvers."""
+    if n < 1:
+        raise ConfigError(f"episodes = {n}; allowed: an integer >= 1")
+    return ["random"] * n + list(MANEUVERS), [SEED0 + i for i in range(n)] + [0] * len(MANEUVERS)
+
+
+def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
+    """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``random``, a model
+    ``PATH.zip`` (labelled by its directory), or ``LABEL=GLOB`` for several runs of one policy
+    (e.g. ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the shell leaves the glob to us)."""
+    out: dict[str, list[str]] = {}
+    for spec in specs:
+        label, sep, pattern = spec.partition("=")
+        if sep:
+            runs = sorted(glob.glob(pattern))
+            if not runs:
+                raise ConfigError(f"policy {label!r}: no model matches {pattern!r}")
+        elif spec in POLICIES:
+            runs = [spec]
+        elif spec.endswith(".zip"):
+            label, runs = Path(spec).parent.name or Path(spec).stem, [spec]
+        else:
+            raise ConfigError(
+                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, a path to a .zip model, or LABEL=GLOB"
+            )
+        if label in out:
+            raise ConfigError(f"policy label {label!r} given twice")
+        out[label] = runs
+    return out
+
+
+def _scores(eps: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    return np.array([100.0 * e["return"] / e["duration"] for e in eps])
+
+
+def _interval(scores: np.ndarray) -> dict[str, Any]:
+    """Mean and IQM of a (runs x episodes) score matrix with rliable's 95% stratified-bootstrap
+    intervals over runs."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    def agg(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)])
+
+    point, ci = rly.get_interval_estimates({"p": scores}, agg, reps=2000)
+    (mean, iqm), ((mean_lo, iqm_lo), (mean_hi, iqm_hi)) = point["p"], ci["p"]
+    return {"mean": float(mean), "mean_ci": [float(mean_lo), float(mean_hi)],
+            "iqm": float(iqm), "iqm_ci": [float(iqm_lo), float(iqm_hi)]}  # fmt: skip
+
+
+def _aggregate(runs: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+    """One policy in one condition: the summary of all runs' episodes, and the interval
+    estimates of the score when there are several runs."""
+    flat = [e for r in runs for e in r]
+    out = summarize(flat)
+    scores = np.stack([_scores(r) for r in runs])
+    out["runs"] = len(runs)
+    out["score_per_run"] = [float(s.mean()) for s in scores]
+    out["iqm"] = float(_iqm(scores.ravel()))
+    if len(runs) > 1:
+        out["interval"] = _interval(scores)
+    return out
+
+
+def _iqm(x: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50%, cut as scipy's ``trim_mean(x, 0.25)``
+    (which rliable uses) cuts it."""
+    cut = int(0.25 * len(x))
+    return float(np.mean(np.sort(x)[cut : len(x) - cut]))
+
+
+def run(
+    policies: Mapping[str, Sequence[str]],
+    conditions: Sequence[str] | None = None,
+    n_episodes: int = 20,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Plays every run of every policy in every condition on the held-out episodes; returns the
+    leaderboard's data (``write`` renders it)."""
+    names = list(CONDITIONS) if conditions is None else list(conditions)
+    unknown = [c for c in names if c not in CONDITIONS]
+    if unknown:
+        raise ConfigError(f"unknown conditions {unknown}; allowed: {', '.join(CONDITIONS)}")
+    scenarios, seeds = episodes(n_episodes)
+    t0 = time.perf_counter()
+    results: dict[str, dict[str, Any]] = {}
+    total = sum(len(r) for r in policies.values()) * len(names)
+    with tqdm(total=total, desc="benchmark", unit="run", disable=not progress) as bar:
+        for label, runs in policies.items():
+            per_condition: dict[str, list[list[dict[str, Any]]]] = {c: [] for c in names}
+            for spec in runs:
+                model = None if spec in POLICIES else load_model(spec)
+                for c in names:
+                    bar.set_postfix_str(f"{label} / {c}")
+                    eps = rollouts(spec, scenarios, seeds, CONDITIONS[c].sections, policy=model)
+                    per_condition[c].append(eps)
+                    bar.update()
+            results[label] = {c: _aggregate(r) for c, r in per_condition.items()}
+    return {
+        "suite_version": SUITE_VERSION,
+        "episodes": {"random_seeds": [SEED0, SEED0 + n_episodes - 1], "maneuvers": list(MANEUVERS)},
+        "conditions": {
+            c: {"description": CONDITIONS[c].description, "sections": CONDITIONS[c].sections} for c in names
+        },
+        "policies": {label: list(runs) for label, runs in policies.items()},
+        "results": results,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+
+
+def _cell(m: Mapping[str, Any]) -> str:
+    if "interval" in m:
+        iv = m["interval"]
+        return f"{iv['mean']:.1f} (IQM {iv['iqm']:.1f} [{iv['iqm_ci'][0]:.1f}, {iv['iqm_ci'][1]:.1f}])"
+    return f"{m['score']:.1f}"
+
+
+def markdown(data: Mapping[str, Any]) -> str:
+    """The leaderboard: score and failures per policy and condition, then each condition's
+    metrics."""
+    res, conds = data["results"], list(data["conditions"])
+    n_eps = next(iter(next(iter(res.values())).values()))["episodes"]
+    head = "| policy | " + " | ".join(conds) + " |\n|---|" + "---:|" * len(conds)
+    lines = [
+        f"# carfollow benchmark, suite v{data['suite_version']}",
+        "",
+        f"Episodes per condition and run: Random-v0 seeds {data['episodes']['random_seeds'][0]}-"
+        f"{data['episodes']['random_seeds'][1]} and both of the paper's maneuvers. Score: return per second of "
+        "episode in percent (100: every second driven without cost), mean over episodes; for several runs, the "
+        "mean (IQM [95% bootstrap CI over runs]).",
+        "",
+        "## Score",
+        "",
+        head,
+    ]
+    lines += [f"| {p} | " + " | ".join(_cell(res[p][c]) for c in conds) + " |" for p in res]
+    lines += ["", "## Failures (all runs' episodes)", "", head]
+    for p in res:
+        cells = [f"{res[p][c]['collisions'] + res[p][c]['failures']}/{res[p][c]['episodes']}" for c in conds]
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    cols = ["score", "return", "collisions", "failures", "spacing_rms", "max_abs_accel", "jerk_rms", "min_ttc",
+            "observer_health"]  # fmt: skip
+    names = ["score", "return", "collisions", "other failures", "spacing err rms [m]", "max abs accel [m/s²]",
+             "jerk rms [m/s³]", "min TTC [s]", "observers converged"]  # fmt: skip
+    for c in conds:
+        lines += ["", f"## {c}", "", f"{data['conditions'][c]['description']}.", ""]
+        lines += ["| policy | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+        for p in res:
+            m = res[p][c]
+            lines.append(f"| {p} | " + " | ".join(_fmt(m[k]) for k in cols) + " |")
+    lines += ["", f"{len(res)} policies x {len(conds)} conditions x {n_eps} episodes in {data['seconds']} s.", ""]
+    return "\n".join(lines)
+
+
+def _fmt(v: float) -> str:
+    if isinstance(v, int):
+        return str(v)
+    return "inf" if math.isinf(v) else f"{v:.3g}"
+
+
+def heatmap(data: Mapping[str, Any], key: str, path: Path, title: str, cmap: str) -> None:
+    """A policy x condition heat map of ``key`` (``score`` or ``failure_rate``), annotated."""
+    from matplotlib.figure import Figure
+
+    res, conds = data["results"], list(data["conditions"])
+    pols = list(res)
+
+    def value(m: Mapping[str, Any]) -> float:
+        if key == "failure_rate":
+            return 100.0 * (m["collisions"] + m["failures"]) / m["episodes"]
+        return float(m["interval"]["mean"] if "interval" in m else m[key])
+
+    z = np.array([[value(res[p][c]) for c in conds] for p in pols])
+    fig = Figure(figsize=(1.1 * len(conds) + 2.5, 0.55 * len(pols) + 1.8), layout="constrained")
+    ax = fig.subplots()
+    lo, hi = (0.0, 100.0) if key == "failure_rate" else (min(0.0, float(z.min())), 100.0)
+    im = ax.imshow(z, cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
+    ax.set_xticks(range(len(conds)), conds, rotation=35, ha="right")
+    ax.set_yticks(range(len(pols)), pols)
+    for i in range(len(pols)):
+        for j in range(len(conds)):
+            ax.text(j, i, f"{z[i, j]:.0f}", ha="center", va="center", fontsize=8,
+                    color="white" if (z[i, j] - lo) / (hi - lo + 1e-9) < 0.35 else "black")  # fmt: skip
+    fig.colorbar(im, ax=ax, shrink=0.8)
+    ax.set_title(title)
+    fig.savefig(path, dpi=110)
+
+
+def write(data: Mapping[str, Any], out: Path) -> list[Path]:
+    """Writes ``leaderboard.json``, ``leaderboard.md``, ``score.png`` and ``failures.png``."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "leaderboard.json", out / "leaderboard.md", out / "score.png", out / "failures.png"]
+    paths[0].write_text(json.dumps(data, indent=2))
+    paths[1].write_text(markdown(data))
+    heatmap(data, "score", paths[2], "score (% of the episode driven well)", "RdYlGn")
+    heatmap(data, "failure_rate", paths[3], "failed episodes (%)", "Reds")
+    return paths
