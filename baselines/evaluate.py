@@ -1,13 +1,17 @@
 """Evaluates policies on a fixed, documented set of held-out episodes, the same for every policy.
 
     python baselines/evaluate.py --policies smc idm pd random runs/sac/model.zip --out results/eval
+    python baselines/evaluate.py --env carfollow/Traffic-v0 --policies smc idm pd recorded --out results/traffic
 
 Episodes: ``carfollow/Random-v0`` reset with seeds ``SEED0 .. SEED0 + N - 1`` (SEED0 = 10000,
 N = ``--episodes``, default 50; training never resets with these seeds), plus the paper's two
 maneuvers, ``carfollow/LaneChange-v0`` and ``carfollow/StopAndGo-v0`` (seed 0). A saved model
 runs on the env configuration it was trained with (its ``model.json``), the others on the
 defaults; the scenarios are the same either way, and returns are per second of driving, so
-they compare across control rates.
+they compare across control rates. With ``--env ID`` (e.g. ``carfollow/Traffic-v0``) the episodes are
+that env's, reset with the same seeds; ``recorded`` then scores the follower that the trajectory
+file recorded behind each leader (a human driver, or the traffic simulator's own model) on the
+same episodes.
 
 Metrics per policy and task (mean over episodes; ``carfollow.evaluation``): return; spacing-error
 rms [m]; max |accel| [m/s^2]; jerk rms [m/s^3]; min time-to-collision over all episodes [s] (0 if
@@ -22,21 +26,38 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 import carfollow
-from carfollow.evaluation import METRICS, SEED0, TASKS, rollouts, summarize
+from carfollow.env import merge_sections
+from carfollow.evaluation import METRICS, RECORDED, SEED0, TASKS, rollouts, summarize
 
 
-def run(spec: str, scenario: str, seeds: list[int]) -> dict[str, float]:
+def run(spec: str, scenario: str, seeds: list[int], sections: dict[str, Any] | None = None) -> dict[str, float]:
     """One episode per seed of ``scenario``, in parallel in the native vector env; the metrics'
     means (``carfollow.evaluation.summarize``)."""
-    return summarize(rollouts(spec, [scenario] * len(seeds), seeds))
+    return summarize(rollouts(spec, [scenario] * len(seeds), seeds, sections))
+
+
+def tasks(
+    env_id: str | None, env_kwargs: dict[str, Any], episodes: int
+) -> dict[str, tuple[str, list[int], dict[str, Any]]]:
+    """The evaluation tasks: label -> (scenario, seeds, configuration sections)."""
+    seeds = list(range(SEED0, SEED0 + episodes))
+    if env_id is None:
+        return {label: (sc, seeds if sc == "random" else [0], env_kwargs) for label, sc in TASKS.items()}
+    registered = dict(gym.spec(env_id).kwargs)
+    scenario = registered.pop("scenario")
+    return {f"{env_id.split('/')[-1]} (held out)": (scenario, seeds, merge_sections(registered, env_kwargs))}
 
 
 def label(spec: str) -> str:
-    return spec if spec in carfollow.policies.POLICIES else Path(spec).parent.name or Path(spec).stem
+    if spec in carfollow.policies.POLICIES or spec == RECORDED:
+        return spec
+    return Path(spec).parent.name or Path(spec).stem
 
 
 def markdown(results: dict[str, dict[str, dict[str, float]]]) -> str:
@@ -86,21 +107,21 @@ def plot(results: dict[str, dict[str, dict[str, float]]], path: Path) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"], help="names or model paths")
-    p.add_argument("--episodes", type=int, default=50, help="held-out Random-v0 episodes (default 50)")
+    p.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
+    p.add_argument("--env", help="play this id's episodes (seeds from 10000) instead of Random-v0 and the maneuvers")
+    p.add_argument("--env-kwargs", default="{}", help="JSON configuration sections merged over the env's")
     p.add_argument("--out", type=Path, default=Path("results/eval"))
     args = p.parse_args()
-    seeds = list(range(SEED0, SEED0 + args.episodes))
+    todo = tasks(args.env, json.loads(args.env_kwargs), args.episodes)
     results: dict[str, dict[str, dict[str, float]]] = {}
     for spec in args.policies:
-        results[label(spec)] = {
-            task: run(spec, scenario, seeds if scenario == "random" else [0]) for task, scenario in TASKS.items()
-        }
+        results[label(spec)] = {task: run(spec, sc, s, sections) for task, (sc, s, sections) in todo.items()}
         print(f"evaluated {label(spec)}")
     args.out.mkdir(parents=True, exist_ok=True)
     md = markdown(results)
     (args.out / "evaluation.md").write_text(md)
     (args.out / "evaluation.json").write_text(
-        json.dumps({"seeds": [SEED0, SEED0 + args.episodes - 1], **results}, indent=2)
+        json.dumps({"seeds": [SEED0, SEED0 + args.episodes - 1], "env": args.env, **results}, indent=2)
     )
     plot(results, args.out / "evaluation.png")
     print(md)

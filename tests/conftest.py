@@ -9,7 +9,9 @@ matplotlib.use("Agg")
 
 import carfollow  # noqa: E402  (registers the ids)
 
-ENV_IDS = list(carfollow.ENV_IDS)
+#: Every registered id that works without arguments (Trajectory-v0 needs a file: see
+#: test_trajectories.py).
+ENV_IDS = [i for i in carfollow.ENV_IDS if i != "carfollow/Trajectory-v0"]
 
 
 @pytest.fixture(params=ENV_IDS)

@@ -15,7 +15,7 @@ from carfollow.env import CarFollowEnv
 def test_default_config_round_trips_and_names_every_section() -> None:
     cfg = carfollow.default_config()
     assert set(cfg) == {
-        "scenario", "random", "timing", "vehicle", "road", "sensors", "actuators", "observer",
+        "scenario", "random", "trajectory", "timing", "vehicle", "road", "sensors", "actuators", "observer",
         "spacing", "controller", "reward", "termination", "randomize", "observation",
     }  # fmt: skip
     assert carfollow.validate_config(cfg) == cfg

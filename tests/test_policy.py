@@ -6,6 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import ENV_IDS
 from stable_baselines3.common.evaluation import evaluate_policy
 
 import carfollow
@@ -89,7 +90,7 @@ class RandomPolicy:
 def test_evaluate_policy_ranks_the_reference_far_above_random() -> None:
     from stable_baselines3.common.env_util import make_vec_env
 
-    for env_id in carfollow.ENV_IDS:
+    for env_id in ENV_IDS:
         venv = make_vec_env(env_id, n_envs=2, seed=0)
         smc, _ = evaluate_policy(carfollow.SlidingModePolicy(venv), venv, n_eval_episodes=2)
         rand, _ = evaluate_policy(RandomPolicy(0), venv, n_eval_episodes=4)  # type: ignore[arg-type]

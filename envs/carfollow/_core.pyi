@@ -16,10 +16,13 @@ __all__ = [
     "TERMINATION_REASONS",
     "TIRE_MODELS",
     "TRACE_FIELDS",
+    "FRONT_OVERHANG",
+    "REAR_OVERHANG",
     "ClassicalController",
     "CoreBatch",
     "CoreEnv",
     "ReferenceController",
+    "TrajectorySet",
     "default_config",
     "features",
     "paper_check",
@@ -37,6 +40,8 @@ TERMINATION_REASONS: list[str]
 SCENARIOS: list[str]
 OBS_BOUND: float
 CONTROLLER_STATE_LEN: int
+FRONT_OVERHANG: float
+REAR_OVERHANG: float
 __version__: str
 
 _BatchResult = tuple[
@@ -49,8 +54,29 @@ _BatchResult = tuple[
 ]
 
 @final
+class TrajectorySet:
+    def __new__(
+        cls, tracks: list[dict[str, Any]], smoothing: float = 0.0, vehicle: dict[str, Any] | None = None
+    ) -> TrajectorySet: ...
+    def __len__(self) -> int: ...
+    @property
+    def ids(self) -> list[str]: ...
+    @property
+    def durations(self) -> list[float]: ...
+    @property
+    def has_follower(self) -> list[bool]: ...
+    @property
+    def smoothing(self) -> float: ...
+
+@final
 class CoreEnv:
-    def __new__(cls, config: dict[str, Any] | None = None, seed: int = 0) -> CoreEnv: ...
+    def __new__(
+        cls, config: dict[str, Any] | None = None, seed: int = 0, trajectories: TrajectorySet | None = None
+    ) -> CoreEnv: ...
+    def replay_recorded(
+        self,
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], str | None] | None: ...
+    def road_outline(self, behind: float, ahead: float) -> dict[str, Any]: ...
     def reset(self, seed: int) -> tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
     def step(
         self, torque: float, steering: float
@@ -72,7 +98,11 @@ class CoreEnv:
 @final
 class CoreBatch:
     def __new__(
-        cls, config: dict[str, Any] | list[dict[str, Any]] | None, seeds: list[int], threads: int = 0
+        cls,
+        config: dict[str, Any] | list[dict[str, Any]] | None,
+        seeds: list[int],
+        threads: int = 0,
+        trajectories: TrajectorySet | None = None,
     ) -> CoreBatch: ...
     def episode_params(self) -> npt.NDArray[np.float64]: ...
     @property

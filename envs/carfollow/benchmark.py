@@ -336,7 +336,7 @@ def heatmap(data: Mapping[str, Any], key: str, path: Path, title: str, cmap: str
 
     def value(m: Mapping[str, Any]) -> float:
         if key == "failure_rate":
-            return 100.0 * (m["collisions"] + m["failures"]) / m["episodes"]
+            return 100.0 * float(m["collisions"] + m["failures"]) / float(m["episodes"])
         return float(m["interval"]["mean"] if "interval" in m else m[key])
 
     z = np.array([[value(res[p][c]) for c in conds] for p in pols])

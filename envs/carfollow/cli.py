@@ -15,6 +15,15 @@ carfollow benchmark --policies smc idm pd random PATH.zip 'LABEL=GLOB' ... [--ep
     sensor_delay, actuator_lag, heavy_vehicle, model_mismatch, wet, snow, ice, all_combined)
     on the same held-out episodes; writes leaderboard.md, leaderboard.json and heat maps of
     the score and of the failure rate.
+
+carfollow import-trajectories --format highd|ngsim|sumo-fcd IN ... --out FILE [--min-duration S]
+    Converts highD recordings (XX_tracks.csv beside its meta files), NGSIM trajectory files or
+    SUMO FCD output into the trajectory format (.csv or .npz): one trajectory per
+    leader-follower pair, the recorded follower kept; reports what it kept and dropped.
+
+carfollow traffic --source sumo|highway-env --out FILE [--seed N] [--duration S]
+    Simulates traffic on a straight highway with SUMO or highway-env and records it as a
+    trajectory set (the simulator's own follower kept).
 """
 
 from __future__ import annotations
@@ -140,6 +149,39 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_import(args: argparse.Namespace) -> int:
+    from carfollow.trajectories import highd, ngsim, sumo, write
+
+    importers = {"highd": highd.import_highd, "ngsim": ngsim.import_ngsim, "sumo-fcd": sumo.import_sumo_fcd}
+    tracks = []
+    for path in args.inputs:
+        found, report = importers[args.format](path, min_duration=args.min_duration)
+        print(report)
+        tracks += found
+    if not tracks:
+        raise carfollow.ConfigError(f"no leader-follower pair of at least {args.min_duration:g} s: nothing to write")
+    write(tracks, args.out)
+    print(f"wrote {len(tracks)} trajectories to {args.out}")
+    return 0
+
+
+def _cmd_traffic(args: argparse.Namespace) -> int:
+    import importlib
+
+    from carfollow.traffic import SOURCES
+    from carfollow.trajectories import write
+
+    gen = importlib.import_module(SOURCES[args.source]).generate
+    tracks, report = gen(seed=args.seed, duration=args.duration, min_duration=args.min_duration)
+    print(report)
+    if args.max_pairs is not None and len(tracks) > args.max_pairs:
+        # Spread over the run (pairs are found vehicle by vehicle, in order of departure).
+        tracks = [tracks[i] for i in np.linspace(0, len(tracks) - 1, args.max_pairs).round().astype(int)]
+    write(tracks, args.out)
+    print(f"wrote {len(tracks)} trajectories to {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="carfollow", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -166,6 +208,20 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--list", action="store_true", help="list the conditions and exit")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(run=_cmd_benchmark)
+    m = sub.add_parser("import-trajectories", help="convert highD, NGSIM or SUMO FCD files to the trajectory format")
+    m.add_argument("--format", required=True, choices=["highd", "ngsim", "sumo-fcd"])
+    m.add_argument("inputs", nargs="+", metavar="IN", help="highD XX_tracks.csv, NGSIM .csv/.txt, or SUMO FCD .xml")
+    m.add_argument("--out", type=Path, required=True, help="the trajectory file to write (.csv or .npz)")
+    m.add_argument("--min-duration", type=float, default=10.0, help="shortest pair kept [s] (default 10)")
+    m.set_defaults(run=_cmd_import)
+    t = sub.add_parser("traffic", help="simulate traffic with SUMO or highway-env and record it as trajectories")
+    t.add_argument("--source", required=True, choices=["sumo", "highway-env"])
+    t.add_argument("--out", type=Path, required=True, help="the trajectory file to write (.csv or .npz)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--duration", type=float, default=600.0, help="simulated time [s] (default 600)")
+    t.add_argument("--min-duration", type=float, default=60.0, help="shortest pair kept [s] (default 60)")
+    t.add_argument("--max-pairs", type=int, help="keep at most this many pairs, spread over the run")
+    t.set_defaults(run=_cmd_traffic)
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))

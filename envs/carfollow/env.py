@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
@@ -15,7 +16,16 @@ from carfollow.errors import ConfigError, ShapeError
 if TYPE_CHECKING:
     from carfollow.render import Renderer
 
-__all__ = ["CarFollowEnv", "as_action", "config_dict", "episode_seed", "episode_steps", "make", "merge_sections"]
+__all__ = [
+    "CarFollowEnv",
+    "as_action",
+    "config_dict",
+    "episode_seed",
+    "episode_steps",
+    "make",
+    "merge_sections",
+    "trajectory_set",
+]
 
 #: Sections of the configuration, each a dict of overrides (see ``carfollow.default_config()``).
 SECTIONS = tuple(k for k in _core.default_config() if k not in ("scenario", "observation"))
@@ -23,15 +33,38 @@ SECTIONS = tuple(k for k in _core.default_config() if k not in ("scenario", "obs
 
 def config_dict(scenario: str, observation: str, sections: dict[str, Any]) -> dict[str, Any]:
     """The configuration dict the core reads: the scenario, the observation mode and the
-    sections that were given (``None`` means "defaults")."""
+    sections that were given (``None`` means "defaults"), without ``trajectory.file`` (which
+    :func:`trajectory_set` reads)."""
     cfg: dict[str, Any] = {"scenario": scenario, "observation": observation}
     for name, value in sections.items():
         if value is None:
             continue
         if not isinstance(value, dict):
             raise ConfigError(f"{name} must be a dict of overrides, got {type(value).__name__}")
-        cfg[name] = value
+        cfg[name] = {k: v for k, v in value.items() if k != "file"} if name == "trajectory" else value
     return cfg
+
+
+def trajectory_set(scenario: str | Sequence[str], sections: dict[str, Any]) -> _core.TrajectorySet | None:
+    """The trajectories that ``trajectory.file`` names, for the trajectory scenario (None for
+    the others)."""
+    section = sections.get("trajectory") or {}
+    file = section.get("file") if isinstance(section, dict) else None
+    uses = scenario == "trajectory" if isinstance(scenario, str) else "trajectory" in scenario
+    if not uses:
+        if file is not None:
+            raise ConfigError("trajectory.file is read only by the trajectory scenario (scenario='trajectory')")
+        return None
+    if file is None:
+        from carfollow.trajectories import DATASETS
+
+        raise ConfigError(
+            "the trajectory scenario needs trajectory={'file': PATH}: a CSV or .npz file of the documented "
+            f"format, a list of them, or a shipped dataset ({', '.join(DATASETS)})"
+        )
+    from carfollow import trajectories
+
+    return trajectories.load(file, section.get("smoothing", 0.0), sections.get("vehicle"))
 
 
 def merge_sections(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -212,6 +245,7 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         reward: dict[str, Any] | None = None,
         termination: dict[str, Any] | None = None,
         randomize: dict[str, Any] | None = None,
+        trajectory: dict[str, Any] | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
@@ -228,9 +262,10 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             reward=reward,
             termination=termination,
             randomize=randomize,
+            trajectory=trajectory,
         )
         self._init_kwargs: dict[str, Any] = dict(scenario=scenario, observation=observation, **sections)
-        self._core = _core.CoreEnv(config_dict(scenario, observation, sections), 0)
+        self._core = _core.CoreEnv(config_dict(scenario, observation, sections), 0, trajectory_set(scenario, sections))
         #: The effective configuration.
         self.config: dict[str, Any] = self._core.config
         #: The observation table of the configured mode: (name, unit, scale, description).
@@ -268,11 +303,11 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() without a render_mode: pass render_mode='rgb_array' or 'human' to make()")
             return None
-        if self._renderer is None:
-            from carfollow.render import Renderer
+        from carfollow.render import ROAD_AHEAD, ROAD_BEHIND, Renderer
 
+        if self._renderer is None:
             self._renderer = Renderer(self.config, human=self.render_mode == "human")
-        frame = self._renderer.draw(self._core.info())
+        frame = self._renderer.draw(self._core.info(), self._core.road_outline(ROAD_BEHIND, ROAD_AHEAD))
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
@@ -306,10 +341,17 @@ def episode_steps(duration: float, config: dict[str, Any]) -> int:
 
 
 def make(env_id: str, **kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
-    """``gym.make(env_id, **kwargs)`` with ``max_episode_steps`` set to the configured
-    episode's length (the scenario's duration at the configured control rate) unless given."""
+    """``gym.make(env_id, **kwargs)`` with the configuration sections merged key by key into
+    the registered ones (``trajectory={"window": 30}`` keeps ``carfollow/Traffic-v0``'s file),
+    and ``max_episode_steps`` set to the configured episode's length (the scenario's duration at
+    the configured control rate; none for whole recorded trajectories, whose lengths vary)
+    unless given."""
+    spec = gym.spec(env_id)
+    for name, value in spec.kwargs.items():
+        if isinstance(value, dict) and isinstance(kwargs.get(name), dict):
+            kwargs[name] = merge_sections(value, kwargs[name])
     if "max_episode_steps" not in kwargs:
-        spec = gym.spec(env_id)
         probe = CarFollowEnv(**{**spec.kwargs, **{k: v for k, v in kwargs.items() if k != "render_mode"}})
-        kwargs["max_episode_steps"] = episode_steps(probe._core.scenario["duration"], probe.config)
+        whole = probe.config["scenario"] == "trajectory" and probe.config["trajectory"]["window"] is None
+        kwargs["max_episode_steps"] = None if whole else episode_steps(probe._core.scenario["duration"], probe.config)
     return gym.make(env_id, **kwargs)

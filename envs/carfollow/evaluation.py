@@ -13,12 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from carfollow.env import merge_sections
+from carfollow import _core
+from carfollow.env import CarFollowEnv, merge_sections
+from carfollow.errors import ConfigError
 from carfollow.policies import make_policy, model_env_kwargs
 from carfollow.vector import CarFollowVectorEnv
 
 __all__ = [
     "METRICS",
+    "RECORDED",
     "SEED0",
     "SERIES",
     "TASKS",
@@ -61,6 +64,11 @@ SERIES = (
     "dxr_dot_error",
     "observers_converged",
 )
+
+#: The policy name of the recorded driver: the follower a trajectory file holds behind its leader
+#: (highD and NGSIM drivers, SUMO's or highway-env's car-following model), replayed on the same
+#: episodes and scored with the same metrics (its steering is not recorded: 0).
+RECORDED = "recorded"
 
 #: Time after which the observers are expected to have converged [s] (the paper's ~3 s).
 OBSERVER_WARMUP = 3.0
@@ -155,6 +163,8 @@ def rollouts(
     n = len(seeds)
     if len(scenarios) != n:
         raise ValueError(f"{len(scenarios)} scenarios for {n} seeds")
+    if spec == RECORDED:
+        return [_recorded(sc, s, dict(sections or {})) for sc, s in zip(scenarios, seeds, strict=True)]
     kwargs = merge_sections(agent_kwargs(spec), dict(sections or {}))
     vec = CarFollowVectorEnv(num_envs=n, scenario=list(scenarios), **kwargs)
     if policy is None:
@@ -183,3 +193,17 @@ def rollouts(
         episode_metrics({k: c[: ended_at[i] + 1, i] for k, c in cols.items()}, r[: ended_at[i], i], reasons[i])
         for i in range(n)
     ]
+
+
+def _recorded(scenario: str, seed: int, sections: dict[str, Any]) -> dict[str, Any]:
+    """The recorded driver of the episode that ``reset(seed=seed)`` draws."""
+    env = CarFollowEnv(scenario=scenario, **sections)
+    env.reset(seed=seed)
+    replay = env._core.replay_recorded()
+    if replay is None:
+        raise ConfigError(
+            f"policy {RECORDED!r} replays the follower recorded in a trajectory file; the {scenario} episode of "
+            f"seed {seed} has none (a trajectory scenario whose file has follower_x and follower_y)"
+        )
+    rows, rewards, reason = replay
+    return episode_metrics({k: rows[:, _core.INFO_FIELDS.index(k)] for k in SERIES}, rewards, reason)

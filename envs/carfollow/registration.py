@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 
 from carfollow import _core
@@ -13,6 +15,16 @@ ENV_IDS = {
     "carfollow/LaneChange-v0": "lane_change",
     "carfollow/StopAndGo-v0": "stop_and_go",
     "carfollow/Random-v0": "random",
+    "carfollow/Trajectory-v0": "trajectory",
+    "carfollow/Traffic-v0": "trajectory",
+}
+
+#: Registered keyword arguments beside the scenario.
+KWARGS: dict[str, dict[str, Any]] = {
+    # Recorded leaders from any file: trajectory={"file": PATH} is required.
+    "carfollow/Trajectory-v0": {},
+    # The traffic shipped with the package (SUMO and highway-env), in windows of 60 s.
+    "carfollow/Traffic-v0": {"trajectory": {"file": "traffic", "window": 60.0}},
 }
 
 
@@ -22,12 +34,18 @@ def register_envs() -> None:
     for env_id, scenario in ENV_IDS.items():
         if env_id in gym.registry:
             continue
-        # The time limit is the scenario's own duration at the default control rate.
-        duration = _core.CoreEnv({"scenario": scenario}).scenario["duration"]
+        kwargs = {"scenario": scenario, **KWARGS.get(env_id, {})}
+        if scenario == "trajectory":
+            # Windows of a fixed length, or whole recordings, whose lengths vary (the core ends them).
+            window = kwargs.get("trajectory", {}).get("window")
+            steps = None if window is None else int(round(window * control_hz))
+        else:
+            # The time limit is the scenario's own duration at the default control rate.
+            steps = int(round(_core.CoreEnv({"scenario": scenario}).scenario["duration"] * control_hz))
         gym.register(
             id=env_id,
             entry_point="carfollow.env:CarFollowEnv",
             vector_entry_point="carfollow.vector:CarFollowVectorEnv",
-            kwargs={"scenario": scenario},
-            max_episode_steps=int(round(duration * control_hz)),
+            kwargs=kwargs,
+            max_episode_steps=steps,
         )

@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from carfollow import _core
-from carfollow.env import SECTIONS, as_action, config_dict, episode_seed
+from carfollow.env import SECTIONS, as_action, config_dict, episode_seed, trajectory_set
 from carfollow.errors import ConfigError, ShapeError
 
 __all__ = ["Batch", "CarFollowVectorEnv", "REASONS", "TERMINATION_CODE", "info_dict"]
@@ -66,7 +66,7 @@ class Batch:
             if len(scenario) != self.n:
                 raise ShapeError(f"scenario has {len(scenario)} entries, expected one per env ({self.n})")
             config = [config_dict(s, observation, sections) for s in scenario]
-        self.core = _core.CoreBatch(config, [0] * self.n, threads)
+        self.core = _core.CoreBatch(config, [0] * self.n, threads, trajectory_set(scenario, sections))
         self.config: dict[str, Any] = self.core.config
         self.features = _core.features(self.config["observation"])
         self.single_observation_space = spaces.Box(-_core.OBS_BOUND, _core.OBS_BOUND, (len(self.features),), np.float32)

@@ -59,8 +59,8 @@ pub struct Actuators {
     dead_time: DelayLine<Command>,
     /// `1 - exp(-dt / tau)` of the torque and the steering lags.
     gain: (f64, f64),
-    /// Largest steering change per physics step [rad].
-    steering_step_max: f64,
+    /// Largest steering change per physics step [rad], if limited.
+    steering_step_max: Option<f64>,
 }
 
 impl Actuators {
@@ -71,7 +71,7 @@ impl Actuators {
             applied: Command::default(),
             dead_time: DelayLine::new(DelayLine::<Command>::steps(p.dead_time, 1.0 / dt), Command::default()),
             gain: (gain(p.torque_lag), gain(p.steering_lag)),
-            steering_step_max: p.steering_rate_max.map_or(f64::INFINITY, |r| r * dt),
+            steering_step_max: p.steering_rate_max.map(|r| r * dt),
         }
     }
 
@@ -81,8 +81,8 @@ impl Actuators {
         let u = self.dead_time.push(cmd);
         let a = &mut self.applied;
         a.torque += self.gain.0 * (u.torque - a.torque);
-        let step = (self.gain.1 * (u.steering - a.steering)).clamp(-self.steering_step_max, self.steering_step_max);
-        a.steering += step;
+        let step = self.gain.1 * (u.steering - a.steering);
+        a.steering += self.steering_step_max.map_or(step, |m| step.clamp(-m, m));
         *a
     }
 

@@ -2,12 +2,15 @@
 //! seed, writing into caller-owned buffers: no allocation per step, and the same numbers as
 //! the same pairs stepped one by one, whatever the thread count.
 
+use std::sync::Arc;
+
 use rayon::prelude::*;
 
 use crate::config::Config;
 use crate::error::{Error, Result, inconsistent};
 use crate::reward::RewardTerms;
 use crate::task::{INFO_LEN, Task};
+use crate::trajectory::TrajectorySet;
 
 /// Number of reward terms per env in [`BatchOut::terms`].
 pub const TERMS_LEN: usize = RewardTerms::NAMES.len();
@@ -88,6 +91,11 @@ impl Batch {
     /// `cfgs.len()` envs, env `i` with `cfgs[i]` and `seeds[i]`. All must observe in the same
     /// mode. `threads = 0` uses rayon's global pool.
     pub fn new(cfgs: &[Config], seeds: &[u64], threads: usize) -> Result<Self> {
+        Self::with_trajectories(cfgs, seeds, threads, None)
+    }
+
+    /// [`Batch::new`] with recorded leaders from `trajectories`, shared by every env.
+    pub fn with_trajectories(cfgs: &[Config], seeds: &[u64], threads: usize, trajectories: Option<Arc<TrajectorySet>>) -> Result<Self> {
         if cfgs.is_empty() {
             return Err(inconsistent("", "num_envs", "a batch needs at least one env"));
         }
@@ -108,7 +116,7 @@ impl Batch {
         } else {
             None
         };
-        let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::new(c, s)).collect::<Result<Vec<_>>>()?;
+        let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::with_trajectories(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
         Ok(Self { tasks, obs_len: mode.len(), pool })
     }
 

@@ -15,6 +15,7 @@ use crate::sensors::SensorParams;
 use crate::spacing::SpacingPolicy;
 use crate::termination::TerminationParams;
 use crate::tire::TireModel;
+use crate::trajectory::TrajectoryParams;
 use crate::vehicle::{NEEDS_FRICTION_TIRES, VehicleParams};
 
 /// Simulation and control rates.
@@ -74,6 +75,8 @@ pub struct Config {
     pub scenario: ScenarioName,
     /// Bounds of the random scenario.
     pub random: RandomScenarioParams,
+    /// Settings of the trajectory scenario (recorded leaders).
+    pub trajectory: TrajectoryParams,
     /// Rates.
     pub timing: TimingParams,
     /// Both cars' parameters (the leader uses only the geometry).
@@ -107,6 +110,7 @@ impl Config {
         self.vehicle.validate("vehicle")?;
         self.road.validate("road")?;
         self.random.validate("random")?;
+        self.trajectory.validate("trajectory")?;
         self.sensors.validate("sensors", self.timing.physics_hz)?;
         self.actuators.validate("actuators")?;
         self.observer.validate("observer")?;

@@ -53,6 +53,35 @@ pub enum Error {
     /// An operation that needs a state the object is not in (e.g. `step` before `reset`).
     #[error("{0}")]
     State(String),
+    /// Recorded data that cannot be a car's trajectory.
+    #[error("{}", data_message(file, trajectory, *row, column, reason))]
+    Data {
+        /// The file it came from (may be empty).
+        file: String,
+        /// The trajectory's id (empty for the set as a whole).
+        trajectory: String,
+        /// The file row, if one row is at fault.
+        row: Option<u64>,
+        /// The column(s) at fault (may be empty).
+        column: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn data_message(file: &str, trajectory: &str, row: Option<u64>, column: &str, reason: &str) -> String {
+    let mut at = Vec::new();
+    if !trajectory.is_empty() {
+        at.push(format!("trajectory {trajectory:?}"));
+    }
+    if let Some(r) = row {
+        at.push(format!("row {r}"));
+    }
+    if !column.is_empty() {
+        at.push(format!("column {column}"));
+    }
+    let message = if at.is_empty() { reason.to_string() } else { format!("{}: {reason}", at.join(", ")) };
+    if file.is_empty() { message } else { format!("{file}: {message}") }
 }
 
 /// Result with the core's [`Error`].

@@ -214,6 +214,42 @@ impl Default for HeadingSample {
     }
 }
 
+impl HeadingSample {
+    /// A heading with its trigonometry and nothing else (for leaders without a heading profile).
+    pub fn of_heading(psi: f64) -> Self {
+        let (sin, cos) = psi.sin_cos();
+        Self { psi, sin, cos, ..Default::default() }
+    }
+}
+
+/// Where the leader's motion comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LeaderModel {
+    /// A scripted path: speed over time, heading over distance.
+    Scripted(LeaderPath),
+    /// A recorded trajectory.
+    Recorded(crate::trajectory::RecordedLeader),
+}
+
+impl LeaderModel {
+    /// Checks the leader's data.
+    pub fn validate(&self, prefix: &str) -> Result<()> {
+        match self {
+            Self::Scripted(p) => p.validate(prefix),
+            Self::Recorded(r) => r.validate(prefix),
+        }
+    }
+
+    /// The scripted path, if scripted.
+    pub fn scripted(&self) -> Option<&LeaderPath> {
+        match self {
+            Self::Scripted(p) => Some(p),
+            Self::Recorded(_) => None,
+        }
+    }
+}
+
 impl HeadingProfile {
     /// A straight path.
     pub fn straight() -> Self {
@@ -456,6 +492,44 @@ impl LeaderPath {
             lane_offset: st.lane_offset + w * (h0.sin_lane + 4.0 * hm.sin_lane + h1.sin_lane),
         };
         (next, h1, v1)
+    }
+}
+
+impl LeaderPath {
+    /// Points `[x, y, heading]` of the right lane's centre every `step` metres of the leader's
+    /// travel from `s0` to `s1` (negative: before the start, where the road runs straight), for a
+    /// leader that started at `start`, `lateral` metres across the road. The path and the
+    /// leader's offset from its lane integrate by Simpson's rule in distance.
+    pub fn road_centre(&self, start: &LeaderState, lateral: f64, s0: f64, s1: f64, step: f64) -> Vec<[f64; 3]> {
+        let mut out = Vec::new();
+        let n_back = ((-s0).max(0.0) / step).ceil() as usize;
+        for k in (1..=n_back).rev() {
+            // Before the start the road runs along X at heading 0.
+            let d = k as f64 * step;
+            out.push([start.x - d, start.y - lateral, 0.0]);
+        }
+        let (mut x, mut y, mut lane) = (start.x, start.y, 0.0);
+        let mut s = 0.0;
+        let mut h = self.heading.at(0.0);
+        let end = s1.max(0.0);
+        loop {
+            if s >= s0 {
+                let road = h.psi - h.psi_lane;
+                let off = lateral + lane;
+                out.push([x + off * road.sin(), y - off * road.cos(), road]);
+            }
+            if s >= end {
+                break;
+            }
+            let ds = step.min(end - s);
+            let hm = self.heading.at(s + 0.5 * ds);
+            let h1 = self.heading.at(s + ds);
+            x += ds / 6.0 * (h.cos + 4.0 * hm.cos + h1.cos);
+            y += ds / 6.0 * (h.sin + 4.0 * hm.sin + h1.sin);
+            lane += ds / 6.0 * (h.sin_lane + 4.0 * hm.sin_lane + h1.sin_lane);
+            (s, h) = (s + ds, h1);
+        }
+        out
     }
 }
 

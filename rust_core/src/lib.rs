@@ -47,6 +47,7 @@ pub mod spacing;
 pub mod task;
 pub mod termination;
 pub mod tire;
+pub mod trajectory;
 pub mod vehicle;
 
 #[cfg(feature = "python")]

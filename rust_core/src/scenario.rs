@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Interval, Result, check, inconsistent, join};
 use crate::randomize::unit;
 use crate::tire::{Adhesion, Surface, TireModel};
-use crate::leader::{HeadingProfile, HeadingStep, LeaderPath, LeaderState, SpeedProfile, StepKind};
+use crate::leader::{HeadingProfile, HeadingStep, LeaderModel, LeaderPath, LeaderState, SpeedProfile, StepKind};
 use crate::vehicle::{GRAVITY, VehicleParams, VehicleState};
 
 /// The road: straight lanes along the leader's path, numbered from the right (lane 0, `Y = 0`
@@ -85,11 +85,13 @@ pub enum ScenarioName {
     StopAndGo,
     /// A seeded random leader behaviour within [`RandomScenarioParams`].
     Random,
+    /// A recorded trajectory (of the env's trajectory set, [`crate::trajectory`]).
+    Trajectory,
 }
 
 impl ScenarioName {
     /// Every name, as accepted in configurations.
-    pub const ALL: [&'static str; 3] = ["lane_change", "stop_and_go", "random"];
+    pub const ALL: [&'static str; 4] = ["lane_change", "stop_and_go", "random", "trajectory"];
 
     /// Parses a name (`lane_change` or `lane-change`, ...).
     pub fn parse(name: &str) -> Result<Self> {
@@ -97,6 +99,7 @@ impl ScenarioName {
             "lane_change" => Ok(Self::LaneChange),
             "stop_and_go" => Ok(Self::StopAndGo),
             "random" => Ok(Self::Random),
+            "trajectory" => Ok(Self::Trajectory),
             _ => Err(inconsistent("", "scenario", format!("unknown scenario {name:?}; allowed: {}", Self::ALL.join(", ")))),
         }
     }
@@ -243,9 +246,9 @@ impl RandomScenarioParams {
 pub struct Scenario {
     /// Which generator made it.
     pub name: ScenarioName,
-    /// The leader's speed and heading profiles.
-    pub leader: LeaderPath,
-    /// The leader's initial state (heading 0).
+    /// The leader: a scripted path or a recorded trajectory.
+    pub leader: LeaderModel,
+    /// The leader's initial state (scripted leaders start with heading 0).
     pub leader_start: LeaderState,
     /// Lateral position of the leader's start across the road [m] (a lane centre).
     pub leader_lateral: f64,
@@ -253,6 +256,42 @@ pub struct Scenario {
     pub follower_start: VehicleState,
     /// Episode length [s].
     pub duration: f64,
+    /// The drivable extent `(right, left)` across the road [m], in the reference of
+    /// [`crate::sim::Truth::road_lateral`]: beyond it the follower has left the road.
+    pub edges: (f64, f64),
+}
+
+/// The road around the pair, for drawing: a reference line (points `[x, y, heading]`) and the
+/// lane lines as lateral offsets from it (`true`: solid edge, `false`: dashed divider).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RoadOutline {
+    /// The reference line.
+    pub centre: Vec<[f64; 3]>,
+    /// The lane lines: offset to the left of the reference [m], and whether solid.
+    pub lines: Vec<(f64, bool)>,
+}
+
+impl RoadOutline {
+    /// The lines of `lanes` lanes of `width` around the right lane's centre.
+    pub fn lane_lines(lanes: u32, width: f64) -> Vec<(f64, bool)> {
+        (0..=lanes).map(|k| ((k as f64 - 0.5) * width, k == 0 || k == lanes)).collect()
+    }
+}
+
+impl Scenario {
+    /// The road from `behind` metres behind the leader to `ahead` metres ahead of it, for a
+    /// leader that has travelled `s` metres (on `road`'s lanes for scripted leaders); from the
+    /// scenario's own geometry, whatever was drawn before.
+    /// Without lanes, a recorded leader's road is the corridor of half-width `corridor`.
+    pub fn road_outline(&self, road: &RoadParams, corridor: f64, s: f64, behind: f64, ahead: f64) -> RoadOutline {
+        match &self.leader {
+            LeaderModel::Scripted(p) => {
+                let centre = p.road_centre(&self.leader_start, self.leader_lateral, s - behind, s + ahead, 2.0);
+                RoadOutline { centre, lines: RoadOutline::lane_lines(road.lanes, road.lane_width) }
+            }
+            LeaderModel::Recorded(r) => r.road_outline(s, behind, ahead, corridor),
+        }
+    }
 }
 
 /// X of the leader's CG for a follower CG at `xs` and a gap (S to Q) of `gap`, both heading 0.
@@ -267,6 +306,7 @@ impl Scenario {
             ScenarioName::LaneChange => Self::lane_change(vehicle, road),
             ScenarioName::StopAndGo => Self::stop_and_go(vehicle, road),
             ScenarioName::Random => Self::random(vehicle, road, random, seed),
+            ScenarioName::Trajectory => Err(inconsistent("", "scenario", "\"trajectory\" needs a trajectory set: make the env with trajectory={\"file\": PATH}")),
         }
     }
 
@@ -280,11 +320,12 @@ impl Scenario {
         let steps = HeadingProfile::lane_change(0.0, 120.0, road.lane_width)?;
         Ok(Self {
             name: ScenarioName::LaneChange,
-            leader: LeaderPath { speed: SpeedProfile::new(vec![(0.0, v)])?, heading: HeadingProfile::new(steps.to_vec())? },
+            leader: LeaderModel::Scripted(LeaderPath { speed: SpeedProfile::new(vec![(0.0, v)])?, heading: HeadingProfile::new(steps.to_vec())? }),
             leader_start: LeaderState { x: leader_x(0.0, 20.0, vehicle), ..Default::default() },
             leader_lateral: road.lane_center(0),
             follower_start: VehicleState { vx: v, ..Default::default() },
             duration: 20.0,
+            edges: road.edges(),
         })
     }
 
@@ -299,14 +340,15 @@ impl Scenario {
         let turn = HeadingStep { start: 60.0, length: 30.0, delta: 0.1, kind: StepKind::Curve };
         Ok(Self {
             name: ScenarioName::StopAndGo,
-            leader: LeaderPath {
+            leader: LeaderModel::Scripted(LeaderPath {
                 speed: SpeedProfile::new(kmh.iter().map(|&(t, v)| (t, v / 3.6)).collect())?,
                 heading: HeadingProfile::new(vec![turn])?,
-            },
+            }),
             leader_start: LeaderState { x: leader_x(0.0, 27.5, vehicle), ..Default::default() },
             leader_lateral: road.lane_center(0),
             follower_start: VehicleState { y: road.lane_center(1), vx: 60.0 / 3.6, ..Default::default() },
             duration: 80.0,
+            edges: road.edges(),
         })
     }
 
@@ -342,11 +384,12 @@ impl Scenario {
         let lateral = road.lane_center(lead_lane);
         Ok(Self {
             name: ScenarioName::Random,
-            leader: LeaderPath { speed, heading },
+            leader: LeaderModel::Scripted(LeaderPath { speed, heading }),
             leader_start: LeaderState { x: leader_x(0.0, gap, vehicle), y: lateral, ..Default::default() },
             leader_lateral: lateral,
             follower_start: VehicleState { y: road.lane_center(follower_lane) + jitter, psi, vx, ..Default::default() },
             duration: p.duration,
+            edges: road.edges(),
         })
     }
 
@@ -508,13 +551,13 @@ mod tests {
     fn paper_maneuvers_start_as_printed() {
         let lc = build(ScenarioName::LaneChange, 0);
         assert_eq!(lc.duration, 20.0);
-        assert_eq!(lc.leader.speed.at(5.0).0, 16.66);
+        assert_eq!(lc.leader.scripted().unwrap().speed.at(5.0).0, 16.66);
         let sg = build(ScenarioName::StopAndGo, 0);
         assert_eq!(sg.duration, 80.0);
-        assert!((sg.leader.speed.at(0.0).0 - 10.0).abs() < 1e-12);
-        assert!((sg.leader.speed.at(30.0).0).abs() < 1e-12, "leader stands at 30 s");
-        assert!((sg.leader.speed.at(55.0).0 - 60.0 / 3.6).abs() < 1e-12);
-        assert!((sg.leader.heading.at(100.0).psi - 0.1).abs() < 1e-15);
+        assert!((sg.leader.scripted().unwrap().speed.at(0.0).0 - 10.0).abs() < 1e-12);
+        assert!((sg.leader.scripted().unwrap().speed.at(30.0).0).abs() < 1e-12, "leader stands at 30 s");
+        assert!((sg.leader.scripted().unwrap().speed.at(55.0).0 - 60.0 / 3.6).abs() < 1e-12);
+        assert!((sg.leader.scripted().unwrap().heading.at(100.0).psi - 0.1).abs() < 1e-15);
         assert_eq!(sg.follower_start.y, 3.5);
     }
 
@@ -534,17 +577,17 @@ mod tests {
         let mut saw_curve = false;
         for seed in 0..300 {
             let sc = build(ScenarioName::Random, seed);
-            let v0 = sc.leader.speed.at(0.0).0;
+            let v0 = sc.leader.scripted().unwrap().speed.at(0.0).0;
             assert!(v0 >= p.initial_speed.0 && v0 <= p.initial_speed.1);
             let gap = sc.leader_start.x - sc.follower_start.x - 2.7;
             assert!(gap >= p.initial_gap.0 - 1e-9 && gap <= p.initial_gap.1 + 1e-9);
-            for &(_, v) in sc.leader.speed.knots() {
+            for &(_, v) in sc.leader.scripted().unwrap().speed.knots() {
                 assert!(v == 0.0 || (v >= p.speed.0.min(p.initial_speed.0) && v <= p.speed.1.max(p.initial_speed.1)));
                 saw_stop |= v == 0.0;
             }
             // Curves are within bounds, and the leader never leaves the road's lanes.
             let mut lateral = sc.leader_lateral;
-            let steps = sc.leader.heading.steps();
+            let steps = sc.leader.scripted().unwrap().heading.steps();
             for st in steps.iter().filter(|s| s.kind == StepKind::Curve) {
                 saw_curve = true;
                 assert!(st.delta.abs() <= p.curve_heading_max);
@@ -568,7 +611,7 @@ mod tests {
         let grip = 0.1 * GRAVITY;
         for seed in 0..100 {
             let sc = Scenario::random(&vehicle, &road, &p, seed).unwrap();
-            let k = sc.leader.speed.knots();
+            let k = sc.leader.scripted().unwrap().speed.knots();
             for w in k.windows(2) {
                 let a = (w[1].1 - w[0].1) / (w[1].0 - w[0].0);
                 assert!(a >= -0.9 * grip - 1e-9 && a <= 0.5 * grip + 1e-9, "seed {seed}: {a}");

@@ -9,7 +9,7 @@ use crate::config::Config;
 use crate::controller::ControllerInput;
 use crate::error::{Error, Result};
 use crate::integrate::rk4;
-use crate::leader::{HeadingSample, LeaderKinematics, LeaderState};
+use crate::leader::{HeadingSample, LeaderKinematics, LeaderModel, LeaderState};
 use crate::observer::{Estimates, Observers};
 use crate::pose::{Pose, sin_cos_near};
 use crate::relative::{PairMotion, Relative, RelativeRates, geometry, rates};
@@ -37,9 +37,14 @@ pub struct Truth {
     pub accel: f64,
     /// Follower's lateral acceleration `vy' + vx r` [m/s^2].
     pub lateral_accel: f64,
-    /// The follower's front point S across the road, from the right lane's centre [m]
-    /// (the leader's position across the road plus `dyr`).
+    /// The follower's front point S across the road, from the right lane's centre [m] (for
+    /// scripted leaders, the leader's position across the road plus `dyr`; without lanes, from
+    /// the recorded leader's path).
     pub road_lateral: f64,
+    /// The leader across the road, in the same reference [m].
+    pub road_lateral_leader: f64,
+    /// The road's heading at the leader [rad].
+    pub road_heading: f64,
 }
 
 impl Truth {
@@ -79,6 +84,8 @@ pub struct Sim {
     st: SimState,
     /// The leader's heading at its current distance (a function of `st.leader.s`).
     heading: HeadingSample,
+    /// The segment of a recorded leader's trajectory reached (a search hint).
+    hint: usize,
     model: VehicleModel,
     /// Whether commands reach the plant unchanged (the paper's ideal actuators).
     ideal_actuators: bool,
@@ -100,17 +107,22 @@ impl Sim {
             command: Command::default(),
             actuators: Actuators::new(&cfg.actuators, cfg.timing.physics_dt()),
         };
-        let heading = st.scenario.leader.heading.at(st.leader.s);
         let mut sim = Self {
             cfg: *cfg,
             dt: cfg.timing.physics_dt(),
             substeps: cfg.timing.substeps(),
             st,
-            heading,
+            heading: HeadingSample::default(),
+            hint: 0,
             model: VehicleModel::on_road(&cfg.vehicle, cfg.road.adhesion()),
             ideal_actuators: cfg.actuators.is_ideal(),
         };
-        let first = sim.st.sensors.measure(&sim.measurable(sim.st.follower.psi.sin_cos(), sim.st.scenario.leader.speed.at(0.0).0), 0);
+        sim.heading = sim.leader_heading();
+        let vxl = match &sim.st.scenario.leader {
+            LeaderModel::Scripted(p) => p.speed.at(0.0).0,
+            LeaderModel::Recorded(r) => r.at(0.0, 0).2,
+        };
+        let first = sim.st.sensors.measure(&sim.measurable(sim.st.follower.psi.sin_cos(), vxl), 0);
         sim.st.observers = Observers::new(&cfg.observer, &first);
         Ok(sim)
     }
@@ -178,13 +190,25 @@ impl Sim {
         }
         st.sensors.validate()?;
         st.actuators.validate()?;
-        self.heading = st.scenario.leader.heading.at(st.leader.s);
         self.st = st;
+        self.heading = self.leader_heading();
         Ok(())
     }
 
+    /// The leader's heading now: at its distance along a scripted path (exactly, so that a
+    /// restored state continues bit for bit), or from its recorded trajectory.
+    fn leader_heading(&self) -> HeadingSample {
+        match &self.st.scenario.leader {
+            LeaderModel::Scripted(p) => p.heading.at(self.st.leader.s),
+            LeaderModel::Recorded(r) => r.at(self.time(), 0).1,
+        }
+    }
+
     fn kinematics(&self) -> LeaderKinematics {
-        self.st.scenario.leader.kinematics(self.time(), &self.st.leader)
+        match &self.st.scenario.leader {
+            LeaderModel::Scripted(p) => p.kinematics(self.time(), &self.st.leader),
+            LeaderModel::Recorded(r) => r.kinematics(self.time()),
+        }
     }
 
     /// The true values of the measured signals, given the follower's `(sin psi, cos psi)`.
@@ -204,6 +228,17 @@ impl Sim {
         let rel = geometry(&f.pose(), &Pose { x: l.x, y: l.y, psi: k.psi, sin: k.sin_psi, cos: k.cos_psi }, veh);
         let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r };
         let d = self.model.derivative(&f, f.psi.sin_cos(), &self.applied());
+        let (road_lateral, road_lateral_leader, road_heading) = match &self.st.scenario.leader {
+            LeaderModel::Scripted(_) => {
+                let lateral = self.st.scenario.leader_lateral + l.lane_offset + rel.dyr;
+                (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
+            }
+            LeaderModel::Recorded(r) => {
+                let (sin, cos) = f.psi.sin_cos();
+                let p = r.road((f.x + veh.lf * cos, f.y + veh.lf * sin), self.time());
+                (p.lateral, p.lateral_leader, p.heading)
+            }
+        };
         Truth {
             t: self.time(),
             follower: f,
@@ -213,7 +248,9 @@ impl Sim {
             rates: rates(&rel, &motion, veh),
             accel: d.vx,
             lateral_accel: d.vy + f.vx * f.r,
-            road_lateral: self.st.scenario.leader_lateral + l.lane_offset + rel.dyr,
+            road_lateral,
+            road_lateral_leader,
+            road_heading,
         }
     }
 
@@ -230,7 +267,7 @@ impl Sim {
         let model = self.model;
         // Restart the leader's heading chain exactly at every control step, so that a restored
         // state continues bit for bit.
-        self.heading = self.st.scenario.leader.heading.at(self.st.leader.s);
+        self.heading = self.leader_heading();
         let mut vxl;
         self.st.command = cmd;
         for _ in 0..self.substeps {
@@ -247,8 +284,15 @@ impl Sim {
             // No reversing: a car braking to a stop stays stopped (MODEL.md "Low speed").
             f1.vx = f1.vx.max(0.0);
             self.st.follower = f1;
-            // Leader: exact distance, Simpson in space.
-            (self.st.leader, self.heading, vxl) = self.st.scenario.leader.advance(t, self.dt, &self.st.leader, &self.heading);
+            (self.st.leader, self.heading, vxl) = match &self.st.scenario.leader {
+                // Scripted: exact distance, Simpson in space.
+                LeaderModel::Scripted(p) => p.advance(t, self.dt, &self.st.leader, &self.heading),
+                LeaderModel::Recorded(r) => {
+                    let (leader, heading, v, hint) = r.at(t + self.dt, self.hint);
+                    self.hint = hint;
+                    (leader, heading, v)
+                }
+            };
             self.st.step += 1;
             let truth = self.measurable(sin_cos_near(f1.psi, f0.psi, trig0), vxl);
             let meas = self.st.sensors.measure(&truth, self.st.step);

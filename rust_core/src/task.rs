@@ -1,6 +1,8 @@
 //! The car-following task on top of a [`Sim`]: normalized actions, observations, reward,
 //! termination and the per-step diagnostics. The Python environments are thin shells over it.
 
+use std::sync::Arc;
+
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
@@ -10,11 +12,15 @@ use crate::observation::{COMMON_LEN, OBS_MAX, ObservationMode, scale_into};
 use crate::observer::Estimates;
 use crate::randomize::{EpisodeParams, mix};
 use crate::reward::{RewardInputs, RewardTerms};
-use crate::scenario::Scenario;
+use crate::leader::LeaderModel;
+use crate::scenario::{RoadOutline, Scenario, ScenarioName};
+use crate::pose::Pose;
+use crate::relative::{PairMotion, geometry, rates};
+use crate::trajectory::{self, RecordedLeader, TrajectorySet};
 use crate::sensors::Measurement;
 use crate::sim::{Sim, SimState, Truth};
 use crate::termination::TerminationReason;
-use crate::vehicle::{Command, VehicleParams};
+use crate::vehicle::{Command, VehicleParams, VehicleState};
 
 /// Normalized action `[-1, 1]^2` to physical command: `a0 >= 0` drives up to `torque_max`,
 /// `a0 < 0` brakes down to `torque_min` (0 coasts); `a1` scales `steering_max`. Clipped first.
@@ -129,6 +135,8 @@ pub struct TaskState {
 pub struct Task {
     /// The configuration as given (the sim runs the episode's draw of it).
     cfg: Config,
+    /// Where recorded leaders come from (the trajectory scenario).
+    trajectories: Option<Arc<TrajectorySet>>,
     /// The episode's physical parameters.
     params: EpisodeParams,
     sim: Sim,
@@ -151,21 +159,32 @@ fn episode_config(cfg: &Config, seed: u64) -> (Config, EpisodeParams) {
 impl Task {
     /// A task at the start of an episode of `cfg.scenario` with `seed`.
     pub fn new(cfg: &Config, seed: u64) -> Result<Self> {
+        Self::with_trajectories(cfg, None, seed)
+    }
+
+    /// A task whose leaders may come from `trajectories` (the trajectory scenario needs them).
+    pub fn with_trajectories(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let (episode, params) = episode_config(cfg, seed);
-        // On the episode's road: a random leader stays within the grip it draws.
-        let scenario = Scenario::build(cfg.scenario, &episode.vehicle, &episode.road, &cfg.random, seed)?;
-        Self::start(cfg, episode, params, scenario, seed)
+        let scenario = match (&trajectories, cfg.scenario) {
+            (Some(set), ScenarioName::Trajectory) => {
+                set.check(&cfg.trajectory)?;
+                trajectory::scenario(set, seed, &episode)?
+            }
+            // On the episode's road: a random leader stays within the grip it draws.
+            _ => Scenario::build(cfg.scenario, &episode.vehicle, &episode.road, &cfg.random, seed)?,
+        };
+        Self::start(cfg, trajectories, episode, params, scenario, seed)
     }
 
     /// A task on a given scenario (e.g. a user-scripted leader).
     pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let (episode, params) = episode_config(cfg, seed);
-        Self::start(cfg, episode, params, scenario, seed)
+        Self::start(cfg, None, episode, params, scenario, seed)
     }
 
-    fn start(cfg: &Config, episode: Config, params: EpisodeParams, scenario: Scenario, seed: u64) -> Result<Self> {
+    fn start(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, episode: Config, params: EpisodeParams, scenario: Scenario, seed: u64) -> Result<Self> {
         let sim = Sim::new(&episode, scenario, noise_seed(seed))?;
         let truth = sim.truth();
         let prev_accel = truth.accel;
@@ -179,13 +198,13 @@ impl Task {
             terms: RewardTerms::default(),
             reason: None,
         };
-        Ok(Self { cfg: *cfg, params, sim, st, truth })
+        Ok(Self { cfg: *cfg, trajectories, params, sim, st, truth })
     }
 
     /// Starts a new episode with `seed` (the random scenario and any randomised parameters are
     /// drawn from it).
     pub fn reset(&mut self, seed: u64) -> Result<()> {
-        *self = Self::new(&self.cfg, seed)?;
+        *self = Self::with_trajectories(&self.cfg, self.trajectories.clone(), seed)?;
         Ok(())
     }
 
@@ -276,22 +295,7 @@ impl Task {
     }
 
     fn check_termination(&self, truth: &Truth) -> Option<TerminationReason> {
-        let cfg = &self.cfg;
-        let t = &cfg.termination;
-        let (right, left) = cfg.road.edges();
-        if !self.sim.is_finite() {
-            Some(TerminationReason::NonFinite)
-        } else if truth.gap() <= t.collision_gap {
-            Some(TerminationReason::Collision)
-        } else if truth.road_lateral < right || truth.road_lateral > left {
-            Some(TerminationReason::OffRoad)
-        } else if truth.rel.psi_r.abs() > t.max_relative_heading {
-            Some(TerminationReason::SpinOut)
-        } else if truth.gap() > t.max_gap {
-            Some(TerminationReason::LostLeader)
-        } else {
-            None
-        }
+        termination(&self.cfg, self.sim.scenario().edges, truth, self.sim.is_finite())
     }
 
     /// Writes the observation (scaled, clipped, never NaN) into `out[..mode.len()]`.
@@ -338,58 +342,59 @@ impl Task {
 
     /// The diagnostics of [`INFO_FIELDS`], in order.
     pub fn info_values(&self) -> [f64; INFO_LEN] {
+        info_row(&self.cfg, &self.truth, &self.sim.estimates(), self.sim.applied(), self.st.jerk, self.st.steering_rate, self.st.reason)
+    }
+
+    /// The recorded follower of the episode's trajectory (a human driver in highD or NGSIM, the
+    /// simulator's own car-following model for traffic), replayed over the same episode and
+    /// scored as the env scores its follower: one diagnostics row per control step (the first at
+    /// the start), the rewards, and why it ended. `None` if the trajectory has no recorded
+    /// follower. Steering is not recorded (0 in the rows and the reward) and no observer runs
+    /// (the estimates are NaN).
+    pub fn replay_recorded(&self) -> Option<Replay> {
+        let LeaderModel::Recorded(r) = &self.sim.scenario().leader else { return None };
+        r.track().follower.as_ref()?;
         let cfg = &self.cfg;
-        let t = &self.truth;
-        let e = self.sim.estimates();
-        let cmd = self.sim.applied();
-        let gap = t.gap();
-        let desired = cfg.spacing.desired_gap(t.follower.vx);
-        let closing = t.rates.dxr; // dxr' > 0: the gap shrinks
-        let rl = t.leader_kin.yaw_rate;
-        [
-            t.t,
-            gap,
-            desired,
-            gap - desired,
-            if t.follower.vx > 0.0 { gap / t.follower.vx } else { f64::INFINITY },
-            if closing > 0.0 { gap / closing } else { f64::INFINITY },
-            t.leader_kin.v,
-            t.follower.vx,
-            t.accel,
-            self.st.jerk,
-            t.lateral_accel,
-            cmd.torque,
-            cmd.steering,
-            self.st.steering_rate,
-            t.rel.dyr,
-            t.rel.psi_r,
-            t.road_lateral,
-            t.road_lateral - t.rel.dyr,
-            t.leader_kin.psi - t.leader_kin.psi_lane,
-            t.leader.x,
-            t.leader.y,
-            t.leader_kin.psi,
-            t.follower.x,
-            t.follower.y,
-            t.follower.psi,
-            t.rel.dxr,
-            t.rel.dyr,
-            t.rel.psi_r,
-            t.rates.dxr,
-            e.dxr_dot,
-            t.rates.dyr,
-            e.dyr_dot,
-            t.rates.psi_r,
-            e.psi_r_dot,
-            rl,
-            e.yaw_rate_leader,
-            e.dxr_dot - t.rates.dxr,
-            e.dyr_dot - t.rates.dyr,
-            e.psi_r_dot - t.rates.psi_r,
-            e.yaw_rate_leader - rl,
-            e.converged.iter().filter(|&&c| c).count() as f64,
-            self.st.reason.map_or(0.0, |r| r.code() as f64),
-        ]
+        let dt = cfg.timing.control_dt();
+        let edges = self.sim.scenario().edges;
+        let steps = (self.sim.scenario().duration * cfg.timing.control_hz).round() as usize;
+        let unobserved = Estimates { dxr_dot: f64::NAN, dyr_dot: f64::NAN, psi_r_dot: f64::NAN, yaw_rate_leader: f64::NAN, heading_leader: f64::NAN, converged: [false; 3] };
+        let mut replay = Replay { rows: Vec::with_capacity(steps + 1), rewards: Vec::with_capacity(steps), reason: None };
+        let mut prev_accel = None;
+        for k in 0..=steps {
+            let truth = recorded_truth(r, k as f64 * dt, &self.sim.config().vehicle)?;
+            let jerk = prev_accel.map_or(0.0, |a| (truth.accel - a) / dt);
+            prev_accel = Some(truth.accel);
+            if k > 0 {
+                replay.reason = termination(cfg, edges, &truth, true);
+                let penalty = match replay.reason {
+                    None => 0.0,
+                    Some(TerminationReason::Collision) => cfg.reward.collision_penalty,
+                    Some(_) => cfg.reward.failure_penalty,
+                };
+                let inputs = RewardInputs {
+                    spacing_error: truth.gap() - cfg.spacing.desired_gap(truth.follower.vx),
+                    lateral_offset: truth.rel.dyr,
+                    relative_heading: truth.rel.psi_r,
+                    accel: truth.accel,
+                    jerk,
+                    steering_rate: 0.0,
+                };
+                replay.rewards.push(cfg.reward.evaluate(&inputs, dt, penalty).total());
+            }
+            replay.rows.push(info_row(cfg, &truth, &unobserved, Command::default(), jerk, 0.0, replay.reason));
+            if replay.reason.is_some() {
+                break;
+            }
+        }
+        Some(replay)
+    }
+
+    /// The road from `behind` metres behind the leader to `ahead` metres ahead, from the
+    /// scenario's own geometry (for drawing).
+    pub fn road_outline(&self, behind: f64, ahead: f64) -> RoadOutline {
+        let cfg = self.sim.config();
+        self.sim.scenario().road_outline(&cfg.road, cfg.trajectory.corridor, self.sim.state().leader.s, behind, ahead)
     }
 
     /// A copy of the full state, to branch rollouts.
@@ -398,7 +403,11 @@ impl Task {
     }
 
     /// Restores a state taken from a task with the same configuration.
-    pub fn set_state(&mut self, st: TaskState) -> Result<()> {
+    pub fn set_state(&mut self, mut st: TaskState) -> Result<()> {
+        if let LeaderModel::Recorded(r) = &mut st.sim.scenario.leader {
+            let set = self.trajectories.as_ref().ok_or_else(|| Error::State("the state replays a recorded leader, but this env has no trajectories".into()))?;
+            r.attach(set)?;
+        }
         let (episode, params) = episode_config(&self.cfg, st.episode.seed);
         if episode == *self.sim.config() {
             self.sim.set_state(st.sim)?;
@@ -413,6 +422,113 @@ impl Task {
         self.truth = self.sim.truth();
         Ok(())
     }
+}
+
+/// The diagnostics of [`INFO_FIELDS`] of a pair in state `t`, in order.
+fn info_row(cfg: &Config, t: &Truth, e: &Estimates, cmd: Command, jerk: f64, steering_rate: f64, reason: Option<TerminationReason>) -> [f64; INFO_LEN] {
+    let gap = t.gap();
+    let desired = cfg.spacing.desired_gap(t.follower.vx);
+    let closing = t.rates.dxr; // dxr' > 0: the gap shrinks
+    let rl = t.leader_kin.yaw_rate;
+    [
+        t.t,
+        gap,
+        desired,
+        gap - desired,
+        if t.follower.vx > 0.0 { gap / t.follower.vx } else { f64::INFINITY },
+        if closing > 0.0 { gap / closing } else { f64::INFINITY },
+        t.leader_kin.v,
+        t.follower.vx,
+        t.accel,
+        jerk,
+        t.lateral_accel,
+        cmd.torque,
+        cmd.steering,
+        steering_rate,
+        t.rel.dyr,
+        t.rel.psi_r,
+        t.road_lateral,
+        t.road_lateral_leader,
+        t.road_heading,
+        t.leader.x,
+        t.leader.y,
+        t.leader_kin.psi,
+        t.follower.x,
+        t.follower.y,
+        t.follower.psi,
+        t.rel.dxr,
+        t.rel.dyr,
+        t.rel.psi_r,
+        t.rates.dxr,
+        e.dxr_dot,
+        t.rates.dyr,
+        e.dyr_dot,
+        t.rates.psi_r,
+        e.psi_r_dot,
+        rl,
+        e.yaw_rate_leader,
+        e.dxr_dot - t.rates.dxr,
+        e.dyr_dot - t.rates.dyr,
+        e.psi_r_dot - t.rates.psi_r,
+        e.yaw_rate_leader - rl,
+        e.converged.iter().filter(|&&c| c).count() as f64,
+        reason.map_or(0.0, |r| r.code() as f64),
+    ]
+}
+
+/// Why a pair in state `t` ends its episode, if it does (`edges`: the road's extent).
+fn termination(cfg: &Config, (right, left): (f64, f64), t: &Truth, finite: bool) -> Option<TerminationReason> {
+    let p = &cfg.termination;
+    if !finite {
+        Some(TerminationReason::NonFinite)
+    } else if t.gap() <= p.collision_gap {
+        Some(TerminationReason::Collision)
+    } else if t.road_lateral < right || t.road_lateral > left {
+        Some(TerminationReason::OffRoad)
+    } else if t.rel.psi_r.abs() > p.max_relative_heading {
+        Some(TerminationReason::SpinOut)
+    } else if t.gap() > p.max_gap {
+        Some(TerminationReason::LostLeader)
+    } else {
+        None
+    }
+}
+
+/// A recorded follower's episode, scored ([`Task::replay_recorded`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replay {
+    /// Diagnostics of [`INFO_FIELDS`], one row per control step, the first at the start.
+    pub rows: Vec<[f64; INFO_LEN]>,
+    /// The reward of each step.
+    pub rewards: Vec<f64>,
+    /// Why it ended early, if it did.
+    pub reason: Option<TerminationReason>,
+}
+
+/// The pair of a recorded leader and its recorded follower `tau` seconds into the episode.
+fn recorded_truth(r: &RecordedLeader, tau: f64, v: &VehicleParams) -> Option<Truth> {
+    let track = r.track();
+    let f = track.follower_at(r.t0 + tau)?;
+    let (leader, heading, _, _) = r.at(tau, 0);
+    let k = r.kinematics(tau);
+    let follower = VehicleState { x: f.x, y: f.y, psi: f.psi, vx: f.v, vy: f.v_lat, r: f.r };
+    let rel = geometry(&follower.pose(), &Pose { x: leader.x, y: leader.y, psi: heading.psi, sin: heading.sin, cos: heading.cos }, v);
+    let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.v, vys: f.v_lat, rs: f.r };
+    let (sin, cos) = f.psi.sin_cos();
+    let road = r.road((f.x + v.lf * cos, f.y + v.lf * sin), tau);
+    Some(Truth {
+        t: tau,
+        follower,
+        leader,
+        leader_kin: k,
+        rel,
+        rates: rates(&rel, &motion, v),
+        accel: f.accel,
+        lateral_accel: f.v * f.r,
+        road_lateral: road.lateral,
+        road_lateral_leader: road.lateral_leader,
+        road_heading: road.heading,
+    })
 }
 
 /// The measured signals' true values (for the privileged observation).

@@ -12,6 +12,12 @@ use crate::tire::{Adhesion, TireModel, ellipse_derate, lateral_force};
 /// Standard gravity [m/s^2], for the tires' normal loads.
 pub const GRAVITY: f64 = 9.81;
 
+/// Body ahead of the front axle [m]: with [`REAR_OVERHANG`] and the default wheelbase, a
+/// 4.6 m car. Used to place recorded vehicles (by their centres and lengths) and to draw cars.
+pub const FRONT_OVERHANG: f64 = 0.9;
+/// Body behind the rear axle [m].
+pub const REAR_OVERHANG: f64 = 1.0;
+
 /// Defines [`VehicleParams`] and [`VehicleOverrides`] from one list of fields, so that the
 /// overrides (the reference controller's beliefs, per-vehicle differences) can never miss a
 /// parameter.

@@ -1,18 +1,19 @@
 //! MODEL.md "Low speed": the model stays finite and physical down to standstill.
 
-use carfollow_core::leader::{HeadingProfile, LeaderPath, LeaderState, SpeedProfile};
-use carfollow_core::scenario::{Scenario, ScenarioName};
+use carfollow_core::leader::{HeadingProfile, LeaderModel, LeaderPath, LeaderState, SpeedProfile};
+use carfollow_core::scenario::{RoadParams, Scenario, ScenarioName};
 use carfollow_core::{Command, Config, Sim, VehicleState};
 
 /// A leader parked 50 m ahead and a follower starting in `start`.
 fn parked(start: VehicleState) -> Sim {
     let scenario = Scenario {
         name: ScenarioName::StopAndGo,
-        leader: LeaderPath { speed: SpeedProfile::new(vec![(0.0, 0.0)]).unwrap(), heading: HeadingProfile::straight() },
+        leader: LeaderModel::Scripted(LeaderPath { speed: SpeedProfile::new(vec![(0.0, 0.0)]).unwrap(), heading: HeadingProfile::straight() }),
         leader_start: LeaderState { x: 50.0, ..Default::default() },
         leader_lateral: 0.0,
         follower_start: start,
         duration: 1e4,
+        edges: RoadParams::default().edges(),
     };
     Sim::new(&Config::default(), scenario, 0).unwrap()
 }

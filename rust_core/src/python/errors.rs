@@ -15,7 +15,9 @@ mod py {
 pub(crate) fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
-        Error::OutOfRange { .. } | Error::Inconsistent { .. } | Error::Parse { .. } => py::ConfigError::new_err(msg),
+        Error::OutOfRange { .. } | Error::Inconsistent { .. } | Error::Parse { .. } | Error::Data { .. } => {
+            py::ConfigError::new_err(msg)
+        }
         Error::NonFiniteAction { .. } => py::ActionError::new_err(msg),
         Error::Shape { .. } => py::ShapeError::new_err(msg),
         Error::State(_) => py::StateError::new_err(msg),

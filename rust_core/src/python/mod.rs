@@ -16,6 +16,9 @@ use crate::controller::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, 
 use crate::error::Error;
 use crate::paper::{Trace, check};
 use crate::randomize::EpisodeParams;
+use crate::trajectory::TrackData;
+use crate::vehicle::VehicleParams;
+use std::sync::Arc;
 use crate::reward::RewardTerms;
 use crate::scenario::ScenarioName;
 use crate::observation::{self, OBS_BOUND, OBS_MAX, ObservationMode};
@@ -75,6 +78,65 @@ fn add_params(py: Python<'_>, d: &Bound<'_, PyDict>, task: &Task) -> PyResult<()
 static PARAM_FIELDS: std::sync::LazyLock<Vec<String>> =
     std::sync::LazyLock::new(|| EpisodeParams::NAMES.iter().map(|n| format!("param_{n}")).collect());
 
+/// Trajectories to draw recorded leaders from, checked and splined once, shared by every env
+/// made with them.
+#[pyclass(module = "carfollow._core", frozen)]
+struct TrajectorySet {
+    set: Arc<crate::trajectory::TrajectorySet>,
+}
+
+#[pymethods]
+impl TrajectorySet {
+    /// `tracks`: dicts with `id`, `rows` (file rows, for errors), `t`, `x`, `y` and optionally
+    /// `heading`, `speed`, `length`, `lanes` (`count`, `width`, `right_edge`) and `follower`
+    /// (`x`, `y`, optional `heading`, `speed`, `length`); smoothed by `smoothing` seconds, for a
+    /// car of the geometry of `vehicle` (a vehicle section; default the default car).
+    #[new]
+    #[pyo3(signature = (tracks, smoothing = 0.0, vehicle = None))]
+    fn new(py: Python<'_>, tracks: &Bound<'_, PyAny>, smoothing: f64, vehicle: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let data: Vec<TrackData> = from_python(tracks, "tracks")?;
+        let v: VehicleParams = match vehicle.filter(|v| !v.is_none()) {
+            Some(v) => from_python(v, "vehicle")?,
+            None => VehicleParams::default(),
+        };
+        crate::error::check("trajectory", "smoothing", smoothing, crate::error::Interval::closed(0.0, 5.0)).py()?;
+        let set = py.detach(move || crate::trajectory::TrajectorySet::new(&data, smoothing, &v)).py()?;
+        Ok(Self { set: Arc::new(set) })
+    }
+
+    fn __len__(&self) -> usize {
+        self.set.tracks().len()
+    }
+
+    /// The trajectories' ids, in order.
+    #[getter]
+    fn ids(&self) -> Vec<String> {
+        self.set.tracks().iter().map(|t| t.id.clone()).collect()
+    }
+
+    /// Each trajectory's duration [s].
+    #[getter]
+    fn durations(&self) -> Vec<f64> {
+        self.set.tracks().iter().map(|t| t.duration()).collect()
+    }
+
+    /// Whether each trajectory has a recorded follower.
+    #[getter]
+    fn has_follower(&self) -> Vec<bool> {
+        self.set.tracks().iter().map(|t| t.follower.is_some()).collect()
+    }
+
+    /// The smoothing the set was built with [s].
+    #[getter]
+    fn smoothing(&self) -> f64 {
+        self.set.smoothing
+    }
+}
+
+fn trajectories(t: Option<&Bound<'_, TrajectorySet>>) -> Option<Arc<crate::trajectory::TrajectorySet>> {
+    t.map(|t| t.get().set.clone())
+}
+
 /// One car-following environment (the Gymnasium env wraps it).
 #[pyclass(module = "carfollow._core")]
 struct CoreEnv {
@@ -84,9 +146,9 @@ struct CoreEnv {
 #[pymethods]
 impl CoreEnv {
     #[new]
-    #[pyo3(signature = (config = None, seed = 0))]
-    fn new(config: Option<&Bound<'_, PyAny>>, seed: u64) -> PyResult<Self> {
-        Ok(Self { task: Task::new(&config_from(config)?, seed).py()? })
+    #[pyo3(signature = (config = None, seed = 0, trajectories = None))]
+    fn new(config: Option<&Bound<'_, PyAny>>, seed: u64, trajectories: Option<&Bound<'_, TrajectorySet>>) -> PyResult<Self> {
+        Ok(Self { task: Task::with_trajectories(&config_from(config)?, self::trajectories(trajectories), seed).py()? })
     }
 
     /// Starts an episode; returns `(observation, info)`, the info with the episode's physical
@@ -134,6 +196,23 @@ impl CoreEnv {
     #[getter]
     fn scenario<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_python(py, self.task.sim().scenario())
+    }
+
+    /// The episode's recorded follower, replayed and scored: `(rows, rewards, reason)` with one
+    /// `INFO_FIELDS` row per control step (the first at the start), or None if the episode's
+    /// trajectory has none.
+    #[allow(clippy::type_complexity)]
+    fn replay_recorded<'py>(&self, py: Python<'py>) -> PyResult<Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Option<&'static str>)>> {
+        let Some(r) = self.task.replay_recorded() else { return Ok(None) };
+        let n = r.rows.len();
+        let rows = PyArray1::from_vec(py, r.rows.into_iter().flatten().collect()).reshape([n, INFO_LEN])?;
+        Ok(Some((rows, PyArray1::from_vec(py, r.rewards), reason_name(r.reason))))
+    }
+
+    /// The road from `behind` metres behind the leader to `ahead` metres ahead (for drawing):
+    /// `{"centre": [[x, y, heading], ...], "lines": [(offset, solid), ...]}`.
+    fn road_outline<'py>(&self, py: Python<'py>, behind: f64, ahead: f64) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.task.road_outline(behind.clamp(0.0, 1e4), ahead.clamp(0.0, 1e4)))
     }
 
     /// The configuration the episode runs: the given one with its `randomize` draws.
@@ -249,17 +328,19 @@ impl CoreBatch {
     /// `config` is one configuration dict for every env, or a list of one per env (all
     /// observing in the same mode).
     #[new]
-    #[pyo3(signature = (config, seeds, threads = 0))]
-    fn new(config: Option<&Bound<'_, PyAny>>, seeds: Vec<u64>, threads: usize) -> PyResult<Self> {
-        if let Some(list) = config.and_then(|c| c.cast::<PyList>().ok()) {
-            let cfgs = list.iter().map(|c| config_from(Some(&c))).collect::<PyResult<Vec<_>>>()?;
-            if cfgs.len() != seeds.len() {
-                return Err(errors::to_py(Error::Shape { field: "config".into(), got: cfgs.len(), expected: seeds.len() }));
+    #[pyo3(signature = (config, seeds, threads = 0, trajectories = None))]
+    fn new(config: Option<&Bound<'_, PyAny>>, seeds: Vec<u64>, threads: usize, trajectories: Option<&Bound<'_, TrajectorySet>>) -> PyResult<Self> {
+        let cfgs = match config.and_then(|c| c.cast::<PyList>().ok()) {
+            Some(list) => {
+                let cfgs = list.iter().map(|c| config_from(Some(&c))).collect::<PyResult<Vec<_>>>()?;
+                if cfgs.len() != seeds.len() {
+                    return Err(errors::to_py(Error::Shape { field: "config".into(), got: cfgs.len(), expected: seeds.len() }));
+                }
+                cfgs
             }
-            return Ok(Self { batch: Batch::new(&cfgs, &seeds, threads).py()? });
-        }
-        let cfg = config_from(config)?;
-        Ok(Self { batch: Batch::uniform(&cfg, &seeds, threads).py()? })
+            None => vec![config_from(config)?; seeds.len()],
+        };
+        Ok(Self { batch: Batch::with_trajectories(&cfgs, &seeds, threads, self::trajectories(trajectories)).py()? })
     }
 
     /// The episode parameters of every env, `(n, len(PARAM_FIELDS))` float64.
@@ -479,6 +560,7 @@ fn paper_check<'py>(py: Python<'py>, scenario: &str, rows: PyReadonlyArray2<'py,
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add_class::<CoreEnv>()?;
+    m.add_class::<TrajectorySet>()?;
     m.add_class::<CoreBatch>()?;
     m.add_class::<ReferenceController>()?;
     m.add_class::<ClassicalController>()?;
@@ -494,6 +576,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PARAM_FIELDS", PyList::new(py, PARAM_FIELDS.iter())?)?;
     m.add("SURFACES", PyList::new(py, crate::tire::Surface::NAMES)?)?;
     m.add("TIRE_MODELS", PyList::new(py, crate::tire::TireModel::ALL)?)?;
+    m.add("FRONT_OVERHANG", crate::vehicle::FRONT_OVERHANG)?;
+    m.add("REAR_OVERHANG", crate::vehicle::REAR_OVERHANG)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
     m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
