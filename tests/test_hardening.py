@@ -304,7 +304,7 @@ def test_vector_env_snapshot_restore() -> None:
 def test_core_rejects_a_corrupted_state() -> None:
     core = _core.CoreEnv({"scenario": "lane_change"})
     state = core.get_state()
-    state["sim"]["follower"]["vx"] = math.nan
+    state["sim"]["followers"][0]["vehicle"]["vx"] = math.nan
     with pytest.raises(carfollow.StateError, match="non-finite"):
         core.set_state(state)
 

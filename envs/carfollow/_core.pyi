@@ -16,7 +16,9 @@ __all__ = [
     "TERMINATION_REASONS",
     "TIRE_MODELS",
     "TRACE_FIELDS",
+    "AUTOPILOTS",
     "FRONT_OVERHANG",
+    "MAX_FOLLOWERS",
     "REAR_OVERHANG",
     "ClassicalController",
     "CoreBatch",
@@ -40,6 +42,8 @@ TERMINATION_REASONS: list[str]
 SCENARIOS: list[str]
 OBS_BOUND: float
 CONTROLLER_STATE_LEN: int
+AUTOPILOTS: list[str]
+MAX_FOLLOWERS: int
 FRONT_OVERHANG: float
 REAR_OVERHANG: float
 __version__: str
@@ -77,6 +81,24 @@ class CoreEnv:
         self,
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], str | None] | None: ...
     def road_outline(self, behind: float, ahead: float) -> dict[str, Any]: ...
+    @property
+    def rows(self) -> int: ...
+    @property
+    def primary(self) -> int: ...
+    def step_rows(
+        self, actions: npt.NDArray[np.float64]
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float64],
+        bool,
+        bool,
+        npt.NDArray[np.float64],
+        npt.NDArray[np.float64],
+    ]: ...
+    def rows_now(
+        self,
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def full_observations(self) -> npt.NDArray[np.float32]: ...
     def reset(self, seed: int) -> tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
     def step(
         self, torque: float, steering: float
@@ -105,6 +127,8 @@ class CoreBatch:
         trajectories: TrajectorySet | None = None,
     ) -> CoreBatch: ...
     def episode_params(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def rows(self) -> int: ...
     @property
     def num_envs(self) -> int: ...
     @property

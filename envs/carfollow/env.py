@@ -246,6 +246,9 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         termination: dict[str, Any] | None = None,
         randomize: dict[str, Any] | None = None,
         trajectory: dict[str, Any] | None = None,
+        excitation: dict[str, Any] | None = None,
+        platoon: dict[str, Any] | None = None,
+        v2v: dict[str, Any] | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
@@ -263,6 +266,9 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             termination=termination,
             randomize=randomize,
             trajectory=trajectory,
+            excitation=excitation,
+            platoon=platoon,
+            v2v=v2v,
         )
         self._init_kwargs: dict[str, Any] = dict(scenario=scenario, observation=observation, **sections)
         self._core = _core.CoreEnv(config_dict(scenario, observation, sections), 0, trajectory_set(scenario, sections))

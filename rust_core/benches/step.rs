@@ -35,7 +35,7 @@ fn variants() -> Vec<(&'static str, Config)> {
     let mut sensors = cfg();
     sensors.sensors.lidar = Channel { noise_std: 0.1, rate_hz: 20.0, delay: 0.08, dropout: 0.05 };
     sensors.sensors.camera = Channel { noise_std: 0.05, delay: 0.1, ..Default::default() };
-    let mut randomized = friction;
+    let mut randomized = friction.clone();
     randomized.actuators = actuators.actuators;
     randomized.sensors = sensors.sensors;
     randomized.randomize.mass = Some((1300.0, 2400.0));

@@ -1,6 +1,9 @@
-//! Many independent pairs stepped in parallel (rayon), each with its own configuration and
-//! seed, writing into caller-owned buffers: no allocation per step, and the same numbers as
-//! the same pairs stepped one by one, whatever the thread count.
+//! Many independent pairs or platoons stepped in parallel (rayon), each with its own
+//! configuration and seed, writing into caller-owned buffers: no allocation per step, and the
+//! same numbers as the same envs stepped one by one, whatever the thread count.
+//!
+//! Every env has the same number of followers `rows` (1 for pairs); each follower is a row of
+//! the outputs (`n * rows` rows, env by env) and takes a row of actions. Resets are per env.
 
 use std::sync::Arc;
 
@@ -15,20 +18,20 @@ use crate::trajectory::TrajectorySet;
 /// Number of reward terms per env in [`BatchOut::terms`].
 pub const TERMS_LEN: usize = RewardTerms::NAMES.len();
 
-/// Where a batch step writes, one row per env.
+/// Where a batch step writes, one row per follower (`r = n * rows` rows).
 #[derive(Debug)]
 pub struct BatchOut<'a> {
-    /// Observations, `n * obs_len`.
+    /// Observations, `r * obs_len`.
     pub obs: &'a mut [f32],
-    /// Rewards, `n`.
+    /// Rewards, `r`.
     pub rewards: &'a mut [f64],
-    /// Terminated flags, `n`.
+    /// Terminated flags (the env's, on each of its rows), `r`.
     pub terminated: &'a mut [bool],
-    /// Truncated flags, `n`.
+    /// Truncated flags (the env's), `r`.
     pub truncated: &'a mut [bool],
-    /// Diagnostics of [`crate::task::INFO_FIELDS`], `n * INFO_LEN`.
+    /// Diagnostics of [`crate::task::INFO_FIELDS`], `r * INFO_LEN`.
     pub info: &'a mut [f64],
-    /// Reward terms of [`RewardTerms::NAMES`], `n * TERMS_LEN`.
+    /// Reward terms of [`RewardTerms::NAMES`], `r * TERMS_LEN`.
     pub terms: &'a mut [f64],
 }
 
@@ -52,7 +55,7 @@ pub struct BatchBuffers {
 impl BatchBuffers {
     /// Buffers sized for `batch`.
     pub fn for_batch(batch: &Batch) -> Self {
-        let n = batch.len();
+        let n = batch.len() * batch.rows();
         Self {
             obs: vec![0.0; n * batch.obs_len()],
             rewards: vec![0.0; n],
@@ -81,6 +84,7 @@ impl BatchBuffers {
 pub struct Batch {
     tasks: Vec<Task>,
     obs_len: usize,
+    rows: usize,
     pool: Option<rayon::ThreadPool>,
 }
 
@@ -106,6 +110,10 @@ impl Batch {
         if let Some(i) = cfgs.iter().position(|c| c.observation != mode) {
             return Err(inconsistent("", &format!("configs[{i}].observation"), "every env of a batch must observe in the same mode"));
         }
+        let rows = cfgs[0].platoon.followers;
+        if let Some(i) = cfgs.iter().position(|c| c.platoon.followers != rows) {
+            return Err(inconsistent("", &format!("configs[{i}].platoon.followers"), "every env of a batch must have as many followers"));
+        }
         let pool = if threads > 0 {
             Some(
                 rayon::ThreadPoolBuilder::new()
@@ -117,12 +125,12 @@ impl Batch {
             None
         };
         let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::with_trajectories(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
-        Ok(Self { tasks, obs_len: mode.len(), pool })
+        Ok(Self { tasks, obs_len: mode.len(), rows: rows as usize, pool })
     }
 
     /// `n` envs sharing one configuration.
     pub fn uniform(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self> {
-        Self::new(&vec![*cfg; seeds.len()], seeds, threads)
+        Self::new(&vec![cfg.clone(); seeds.len()], seeds, threads)
     }
 
     /// Number of envs.
@@ -135,9 +143,14 @@ impl Batch {
         self.tasks.is_empty()
     }
 
-    /// Observation length of every env.
+    /// Observation length of every row.
     pub fn obs_len(&self) -> usize {
         self.obs_len
+    }
+
+    /// Rows (followers) of every env.
+    pub fn rows(&self) -> usize {
+        self.rows
     }
 
     /// The envs.
@@ -152,7 +165,7 @@ impl Batch {
     }
 
     fn check_out(&self, out: &BatchOut<'_>) -> Result<()> {
-        let n = self.len();
+        let n = self.len() * self.rows;
         for (field, got, expected) in [
             ("obs", out.obs.len(), n * self.obs_len),
             ("rewards", out.rewards.len(), n),
@@ -174,14 +187,14 @@ impl Batch {
         self.run(None, &mask, seeds, out)
     }
 
-    /// Steps every env with its row of `actions` (`n * 2`, normalized), except that envs with
-    /// `reset[i]` are reset with `seeds[i]` instead (their action is ignored, reward 0, flags
-    /// false): Gymnasium's next-step autoreset. All inputs are checked before any env moves,
-    /// so an error leaves every env as it was.
+    /// Steps every env with its rows of `actions` (`n * rows * 2`, normalized), except that envs
+    /// with `reset[i]` are reset with `seeds[i]` instead (their actions are ignored, rewards 0,
+    /// flags false): Gymnasium's next-step autoreset. All inputs are checked before any env
+    /// moves, so an error leaves every env as it was.
     pub fn step_or_reset(&mut self, actions: &[f64], reset: &[bool], seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
-        let n = self.len();
-        if actions.len() != 2 * n {
-            return Err(Error::Shape { field: "actions".into(), got: actions.len(), expected: 2 * n });
+        let expected = 2 * self.len() * self.rows;
+        if actions.len() != expected {
+            return Err(Error::Shape { field: "actions".into(), got: actions.len(), expected });
         }
         self.run(Some(actions), reset, seeds, out)
     }
@@ -201,14 +214,21 @@ impl Batch {
             }
         }
         self.check_out(&out)?;
+        let rows = self.rows;
         if let Some(actions) = actions {
-            for (i, (task, a)) in self.tasks.iter().zip(actions.chunks_exact(2)).enumerate() {
+            for (i, (task, a)) in self.tasks.iter().zip(actions.chunks_exact(2 * rows)).enumerate() {
                 if reset[i] {
                     continue;
                 }
-                for (j, name) in ["torque", "steering"].into_iter().enumerate() {
-                    if !a[j].is_finite() {
-                        return Err(Error::NonFiniteAction { field: format!("actions[{i}, {j}] ({name})"), value: a[j] });
+                for (k, pair) in a.chunks_exact(2).enumerate() {
+                    if !task.config().platoon.is_agent(k) {
+                        continue;
+                    }
+                    for (j, name) in ["torque", "steering"].into_iter().enumerate() {
+                        if !pair[j].is_finite() {
+                            let at = if rows == 1 { format!("{i}, {j}") } else { format!("{i}, {k}, {j}") };
+                            return Err(Error::NonFiniteAction { field: format!("actions[{at}] ({name})"), value: pair[j] });
+                        }
                     }
                 }
                 if task.done() {
@@ -223,22 +243,27 @@ impl Batch {
             tasks
                 .par_iter_mut()
                 .enumerate()
-                .zip(obs.par_chunks_exact_mut(obs_len))
-                .zip(info.par_chunks_exact_mut(INFO_LEN))
-                .zip(terms.par_chunks_exact_mut(TERMS_LEN))
-                .zip(rewards.par_iter_mut().zip(terminated.par_iter_mut()).zip(truncated.par_iter_mut()))
+                .zip(obs.par_chunks_exact_mut(rows * obs_len))
+                .zip(info.par_chunks_exact_mut(rows * INFO_LEN))
+                .zip(terms.par_chunks_exact_mut(rows * TERMS_LEN))
+                .zip(rewards.par_chunks_exact_mut(rows).zip(terminated.par_chunks_exact_mut(rows)).zip(truncated.par_chunks_exact_mut(rows)))
                 .with_min_len(MIN_CHUNK)
                 .try_for_each(|(((((i, task), o), inf), te), ((r, term), trunc))| -> Result<()> {
-                    (*r, *term, *trunc) = (0.0, false, false);
+                    let (mut done, mut cut) = (false, false);
                     if reset[i] {
                         task.reset(seeds[i])?;
                     } else if let Some(a) = actions {
-                        let step = task.step([a[2 * i], a[2 * i + 1]])?;
-                        (*r, *term, *trunc) = (step.reward, step.terminated, step.truncated);
+                        let (pairs, _) = a[2 * rows * i..2 * rows * (i + 1)].as_chunks::<2>();
+                        let step = task.step_rows(pairs)?;
+                        (done, cut) = (step.terminated, step.truncated);
                     }
-                    task.observe(o);
-                    inf.copy_from_slice(&task.info_values());
-                    te.copy_from_slice(&task.terms().values());
+                    for k in 0..rows {
+                        r[k] = if reset[i] || actions.is_none() { 0.0 } else { task.row_terms(k).total() };
+                        (term[k], trunc[k]) = (done, cut);
+                        task.observe_row(k, &mut o[k * obs_len..(k + 1) * obs_len]);
+                        inf[k * INFO_LEN..(k + 1) * INFO_LEN].copy_from_slice(&task.info_row(k));
+                        te[k * TERMS_LEN..(k + 1) * TERMS_LEN].copy_from_slice(&task.row_terms(k).values());
+                    }
                     Ok(())
                 })
         };

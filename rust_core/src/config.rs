@@ -10,7 +10,9 @@ use crate::observation::ObservationMode;
 use crate::observer::ObserverParams;
 use crate::randomize::RandomizeParams;
 use crate::reward::RewardParams;
-use crate::scenario::{RandomScenarioParams, RoadParams, ScenarioName};
+use crate::platoon::PlatoonParams;
+use crate::scenario::{ExcitationParams, RandomScenarioParams, RoadParams, ScenarioName};
+use crate::v2v::V2vParams;
 use crate::sensors::SensorParams;
 use crate::spacing::SpacingPolicy;
 use crate::termination::TerminationParams;
@@ -68,7 +70,7 @@ impl TimingParams {
 }
 
 /// Everything that configures one environment.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// Which scenario each episode runs.
@@ -77,6 +79,8 @@ pub struct Config {
     pub random: RandomScenarioParams,
     /// Settings of the trajectory scenario (recorded leaders).
     pub trajectory: TrajectoryParams,
+    /// Settings of the excitation scenario (string stability).
+    pub excitation: ExcitationParams,
     /// Rates.
     pub timing: TimingParams,
     /// Both cars' parameters (the leader uses only the geometry).
@@ -99,6 +103,10 @@ pub struct Config {
     pub termination: TerminationParams,
     /// Per-episode draws of physical parameters (none by default).
     pub randomize: RandomizeParams,
+    /// The string of followers (one: the pair).
+    pub platoon: PlatoonParams,
+    /// Vehicle-to-vehicle communication (CACC platoons).
+    pub v2v: V2vParams,
     /// What the agent observes.
     pub observation: ObservationMode,
 }
@@ -111,6 +119,7 @@ impl Config {
         self.road.validate("road")?;
         self.random.validate("random")?;
         self.trajectory.validate("trajectory")?;
+        self.excitation.validate("excitation")?;
         self.sensors.validate("sensors", self.timing.physics_hz)?;
         self.actuators.validate("actuators")?;
         self.observer.validate("observer")?;
@@ -120,6 +129,8 @@ impl Config {
         self.reward.validate("reward")?;
         self.termination.validate("termination")?;
         self.randomize.validate("randomize")?;
+        self.platoon.validate("platoon", self.spacing.standstill_gap, &self.vehicle)?;
+        self.v2v.validate("v2v", self.timing.physics_hz)?;
         if self.vehicle.tire_model == TireModel::Linear {
             if self.road.sets_friction() {
                 let name = if self.road.friction.is_some() { "friction" } else { "surface" };

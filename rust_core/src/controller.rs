@@ -35,6 +35,18 @@
 //! ctl.step(&sim.truth()); // the plant's true state is not a ControllerInput: does not compile
 //! ```
 //!
+//! **CACC variant** ([`SlidingModeController::cacc`], for platoons with V2V): the spacing loop
+//! slides on `sigma_c = S_long' + lambda_c S_long` (rate and error of the spacing), integrating
+//! the commanded acceleration `u` so that `sigma_c' = -V_c sign(sigma_c)` holds with the
+//! predecessor's acceleration `a_pred` (received over V2V) as the feed-forward term:
+//! `h u' = -u + a_pred - lambda_c (dxr' + h u) - V_c sign(sigma_c)` (Ploeg et al.'s CACC
+//! structure, `h u' + u = a_pred + feedback`, with the sliding-mode feedback). In sliding the
+//! spacing error decays at `lambda_c` and `u` follows `a_pred / (1 + h s)`: the acceleration of a
+//! car is its predecessor's through a first-order filter whose gain never exceeds 1, the
+//! string-stability condition, at any headway (V2V delay, loss and actuator lag erode it; the
+//! `carfollow platoon` command measures how much). Comfort and emergency limits clamp `u`; the
+//! lateral loop is the paper's.
+//!
 //! It uses an observer's estimate while that observer is converged (after its finite
 //! convergence time, and as long as it keeps sliding); otherwise it predicts the rate from the
 //! measured speeds with eq. (5), with the leader yaw rate estimate (0 if that observer is not
@@ -91,6 +103,10 @@ pub struct ControllerParams {
     /// tires 30% stiffer and a car 200 kg lighter than the plant. Also believed by IDM and
     /// headway PD, which turn their accelerations into torque with this model.
     pub model: VehicleOverrides,
+    /// CACC variant: rate `lambda_c` at which the spacing error decays in sliding [1/s].
+    pub cacc_lambda: f64,
+    /// CACC variant: switching gain `V_c` on its sliding variable [m/s^3].
+    pub cacc_gain: f64,
 }
 
 impl Default for ControllerParams {
@@ -111,6 +127,8 @@ impl Default for ControllerParams {
             integral_zone: 0.5,
             lateral_min_speed: 2.0,
             model: VehicleOverrides::default(),
+            cacc_lambda: 0.7,
+            cacc_gain: 0.5,
         }
     }
 }
@@ -137,17 +155,21 @@ impl ControllerParams {
         check(p, "emergency_decel", self.emergency_decel, Interval::closed_open(-20.0, 0.0))?;
         check(p, "steering_max", self.steering_max, Interval::open_closed(0.0, 1.0))?;
         check(p, "integral_zone", self.integral_zone, Interval::closed(0.0, 100.0))?;
-        check(p, "lateral_min_speed", self.lateral_min_speed, Interval::closed(0.0, 20.0))
+        check(p, "lateral_min_speed", self.lateral_min_speed, Interval::closed(0.0, 20.0))?;
+        check(p, "cacc_lambda", self.cacc_lambda, Interval::open_closed(0.0, 10.0))?;
+        check(p, "cacc_gain", self.cacc_gain, Interval::closed(0.0, 100.0))
     }
 }
 
-/// All the controller may read: the sensors and the observers.
+/// All the controller may read: the sensors, the observers and (in a CACC platoon) V2V.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ControllerInput {
     /// The sensor readings.
     pub meas: Measurement,
     /// The observers' estimates.
     pub est: Estimates,
+    /// The predecessor's acceleration received over V2V [m/s^2], if there is a link.
+    pub predecessor_accel: Option<f64>,
 }
 
 /// Internal signals of one control step, for plots and diagnostics.
@@ -183,25 +205,27 @@ pub struct ControllerState {
     /// The leader's acceleration, differentiated from its measured speed and low-passed
     /// [m/s^2], for emergency braking.
     pub leader_accel: f64,
+    /// The CACC variant's commanded acceleration, which it integrates [m/s^2].
+    pub accel: f64,
 }
 
 impl Default for ControllerState {
     fn default() -> Self {
-        Self { z_long: 0.0, z_lat: 0.0, integral: 0.0, steering: 0.0, leader_speed: f64::NAN, leader_accel: 0.0 }
+        Self { z_long: 0.0, z_lat: 0.0, integral: 0.0, steering: 0.0, leader_speed: f64::NAN, leader_accel: 0.0, accel: 0.0 }
     }
 }
 
 /// Length of [`ControllerState::to_array`].
-pub const CONTROLLER_STATE_LEN: usize = 6;
+pub const CONTROLLER_STATE_LEN: usize = 7;
 
 impl ControllerState {
-    /// As an array `[z_long, z_lat, integral, steering, leader_speed, leader_accel]`.
+    /// As an array `[z_long, z_lat, integral, steering, leader_speed, leader_accel, accel]`.
     pub fn to_array(self) -> [f64; CONTROLLER_STATE_LEN] {
-        [self.z_long, self.z_lat, self.integral, self.steering, self.leader_speed, self.leader_accel]
+        [self.z_long, self.z_lat, self.integral, self.steering, self.leader_speed, self.leader_accel, self.accel]
     }
     /// From an array laid out as [`ControllerState::to_array`].
     pub fn from_array(a: [f64; CONTROLLER_STATE_LEN]) -> Self {
-        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3], leader_speed: a[4], leader_accel: a[5] }
+        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3], leader_speed: a[4], leader_accel: a[5], accel: a[6] }
     }
 }
 
@@ -225,6 +249,8 @@ pub struct SlidingModeController {
     spacing: SpacingPolicy,
     vehicle: VehicleParams,
     dt: f64,
+    /// The CACC variant (the predecessor's acceleration over V2V fed forward).
+    cacc: bool,
     st: ControllerState,
     trace: ControllerTrace,
 }
@@ -243,7 +269,14 @@ impl SlidingModeController {
         spacing.validate("spacing")?;
         vehicle.validate("vehicle")?;
         check("timing", "control_dt", dt, Interval::open_closed(0.0, 1.0))?;
-        Ok(Self { params, spacing, vehicle, dt, st: ControllerState::default(), trace: ControllerTrace::default() })
+        Ok(Self { params, spacing, vehicle, dt, cacc: false, st: ControllerState::default(), trace: ControllerTrace::default() })
+    }
+
+    /// The CACC variant of this controller: its spacing loop feeds the predecessor's
+    /// acceleration received over V2V forward (see the module docs).
+    pub fn cacc(mut self) -> Self {
+        self.cacc = true;
+        self
     }
 
     /// Forgets the episode: twisting states, integral and held steering back to zero.
@@ -300,8 +333,17 @@ impl SlidingModeController {
 
         // Longitudinal: S' = dxr' + h vxs' = z, so the commanded acceleration is (z - dxr')/h.
         let s_long = m.dxr + self.spacing.standstill_gap + h * m.vxs;
-        self.st.z_long = twist(self.st.z_long, s_long, p.long_gain_min, p.long_gain_max, self.dt);
-        let mut accel = ((self.st.z_long - d.dxr) / h).clamp(p.accel_min, p.accel_max);
+        let mut accel = if self.cacc {
+            // CACC: h u' = -u + a_pred - lambda_c S' - V_c sgn(S' + lambda_c S), S' = dxr' + h u.
+            let a_pred = input.predecessor_accel.unwrap_or(self.st.leader_accel);
+            let s_dot = d.dxr + h * self.st.accel;
+            let sigma = s_dot + p.cacc_lambda * s_long;
+            let du = (a_pred - self.st.accel - p.cacc_lambda * s_dot - p.cacc_gain * sgn(sigma)) / h;
+            (self.st.accel + du * self.dt).clamp(p.accel_min, p.accel_max)
+        } else {
+            self.st.z_long = twist(self.st.z_long, s_long, p.long_gain_min, p.long_gain_max, self.dt);
+            ((self.st.z_long - d.dxr) / h).clamp(p.accel_min, p.accel_max)
+        };
         // The leader's acceleration, from its measured speed: the emergency braking needs it.
         if self.st.leader_speed.is_finite() {
             let raw = (m.vxl - self.st.leader_speed) / self.dt;
@@ -317,6 +359,7 @@ impl SlidingModeController {
             accel = accel.min(required).max(p.emergency_decel);
         }
         self.st.z_long = d.dxr + h * accel;
+        self.st.accel = accel;
         let torque = ((accel - c.f0) / c.g0).clamp(veh.torque_min, veh.torque_max);
 
         // Lateral: S_lat' = G_lat + b1 Tc + (c1 - lambda g2) delta = z.
@@ -352,7 +395,7 @@ mod tests {
 
     fn at_rest_input(dxr: f64, v: f64) -> ControllerInput {
         let meas = Measurement { vxl: v, vxs: v, dxr, ..Default::default() };
-        ControllerInput { meas, est: Estimates { converged: [true; 3], ..Default::default() } }
+        ControllerInput { meas, est: Estimates { converged: [true; 3], ..Default::default() }, predecessor_accel: None }
     }
 
     #[test]

@@ -462,6 +462,7 @@ impl LeaderPath {
             yaw_rate: v * h.dpsi,
             yaw_accel: a * h.dpsi + v * v * h.d2psi,
             psi_lane: h.psi_lane,
+            lateral_speed: 0.0,
         }
     }
 
@@ -577,6 +578,14 @@ pub struct LeaderKinematics {
     pub yaw_accel: f64,
     /// Heading relative to the road [rad].
     pub psi_lane: f64,
+    /// Lateral speed `vyl` [m/s]: 0 for a kinematic leader, a platoon predecessor's body slip.
+    pub lateral_speed: f64,
+}
+
+impl Default for LeaderKinematics {
+    fn default() -> Self {
+        Self { v: 0.0, accel: 0.0, psi: 0.0, sin_psi: 0.0, cos_psi: 1.0, yaw_rate: 0.0, yaw_accel: 0.0, psi_lane: 0.0, lateral_speed: 0.0 }
+    }
 }
 
 #[cfg(test)]

@@ -18,7 +18,9 @@
 //! - [`randomize`]: per-episode draws of the plant's, road's, sensors' and actuators' parameters;
 //! - [`sim`]: one pair, RK4 in the global frame; [`task`]: the RL task on top of it, with its
 //!   [`observation`]s, reward and [`termination`];
-//! - [`batch`]: many pairs in parallel.
+//! - [`platoon`]: a leader and a string of followers, the pair's pieces pointed at the car in
+//!   front ([`v2v`] for the CACC variant); the pair is a platoon of one;
+//! - [`batch`]: many pairs or platoons in parallel.
 //!
 //! Pure Rust on nalgebra; the Python bindings live behind the `python` feature.
 
@@ -36,6 +38,7 @@ pub mod leader;
 pub mod observation;
 pub mod observer;
 pub mod paper;
+pub mod platoon;
 pub mod pose;
 pub mod randomize;
 pub mod relative;
@@ -48,6 +51,7 @@ pub mod task;
 pub mod termination;
 pub mod tire;
 pub mod trajectory;
+pub mod v2v;
 pub mod vehicle;
 
 #[cfg(feature = "python")]

@@ -156,7 +156,7 @@ pub fn decode_estimated(obs: &[f32], cfg: &Config) -> Result<ControllerInput> {
         heading_leader: v[3],
         converged: [v[14] > 0.5, v[15] > 0.5, v[16] > 0.5],
     };
-    Ok(ControllerInput { meas, est })
+    Ok(ControllerInput { meas, est, predecessor_accel: None })
 }
 
 #[cfg(test)]
@@ -182,7 +182,7 @@ mod tests {
         let (e, w) = (back.est, want.est);
         assert!(close(e.dxr_dot, w.dxr_dot) && close(e.dyr_dot, w.dyr_dot) && close(e.psi_r_dot, w.psi_r_dot));
         assert!(close(e.yaw_rate_leader, w.yaw_rate_leader) && e.converged == w.converged);
-        let measured = Config { observation: ObservationMode::Measured, ..cfg };
+        let measured = Config { observation: ObservationMode::Measured, ..cfg.clone() };
         assert!(decode_estimated(&obs, &measured).unwrap_err().to_string().contains("estimated"));
         assert!(decode_estimated(&obs[..5], &cfg).is_err());
     }

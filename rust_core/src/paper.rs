@@ -121,7 +121,7 @@ pub fn check(scenario: ScenarioName, trace: &Trace) -> Result<Vec<Check>> {
             let dyr = col("dyr")?;
             out.push(within("final lateral offset |dyr|", (0.0, 0.1), last(&dyr).abs(), "m"));
         }
-        ScenarioName::Random | ScenarioName::Trajectory => {}
+        ScenarioName::Random | ScenarioName::Trajectory | ScenarioName::Excitation => {}
     }
     Ok(out)
 }

@@ -207,7 +207,7 @@ impl RandomizeParams {
     /// The configuration of the worst case for RK4's stability (stiffest tires, lightest car),
     /// to validate the ranges up front rather than at some reset.
     pub fn stiffest(&self, cfg: &Config) -> Config {
-        let mut c = *cfg;
+        let mut c = cfg.clone();
         let hi = |r: Option<(f64, f64)>, v: f64| r.map_or(v, |r| r.1);
         let lo = |r: Option<(f64, f64)>, v: f64| r.map_or(v, |r| r.0);
         c.vehicle.mass = lo(self.mass, c.vehicle.mass);
@@ -225,7 +225,7 @@ impl RandomizeParams {
             let u = unit(&mut rng);
             range.map(|(lo, hi)| lo + (hi - lo) * u)
         };
-        let mut c = *cfg;
+        let mut c = cfg.clone();
         let v = &mut c.vehicle;
         if let Some(m) = draw(self.mass) {
             v.effective_inertia *= m / v.mass;
@@ -282,7 +282,7 @@ mod tests {
         let mut surfaces = [0; 4];
         for seed in 0..400 {
             let (c, p) = cfg.randomize.apply(&cfg, seed);
-            assert_eq!((c, p), cfg.randomize.apply(&cfg, seed));
+            assert_eq!((c.clone(), p), cfg.randomize.apply(&cfg, seed));
             assert!((1200.0..=2000.0).contains(&p.mass) && (0.1..=0.5).contains(&p.torque_lag));
             assert!((c.vehicle.effective_inertia / c.vehicle.mass - 500.0 / 1500.0).abs() < 1e-12, "Ieff scales with m");
             assert!(c.road.friction.is_none() && matches!(c.road.surface, Surface::Wet | Surface::Snow));

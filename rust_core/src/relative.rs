@@ -33,8 +33,15 @@ pub struct RelativeRates {
 /// geometry `p`.
 #[inline]
 pub fn geometry(f: &Pose, l: &Pose, p: &VehicleParams) -> Relative {
-    let dx = (f.x + p.lf * f.cos) - (l.x - p.lr * l.cos);
-    let dy = (f.y + p.lf * f.sin) - (l.y - p.lr * l.sin);
+    geometry_between(f, p.lf, l, p.lr)
+}
+
+/// The relative state of a follower (CG pose `f`, front axle `lf` ahead) behind a leader (CG
+/// pose `l`, rear axle `lr` behind), cars of different geometries.
+#[inline]
+pub fn geometry_between(f: &Pose, lf: f64, l: &Pose, lr: f64) -> Relative {
+    let dx = (f.x + lf * f.cos) - (l.x - lr * l.cos);
+    let dy = (f.y + lf * f.sin) - (l.y - lr * l.sin);
     Relative { dxr: l.cos * dx + l.sin * dy, dyr: -l.sin * dx + l.cos * dy, psi_r: wrap_angle(l.psi - f.psi) }
 }
 
@@ -49,6 +56,9 @@ pub struct PairMotion {
     pub vxl_dot: f64,
     /// Leader yaw acceleration `rl'` [rad/s^2].
     pub rl_dot: f64,
+    /// Leader lateral speed `vyl` [m/s] (0 for a kinematic leader; a dynamic predecessor in a
+    /// platoon slips).
+    pub vyl: f64,
     /// Follower longitudinal speed `vxs` [m/s].
     pub vxs: f64,
     /// Follower lateral speed `vys` [m/s].
@@ -64,7 +74,7 @@ pub fn rates(rel: &Relative, m: &PairMotion, p: &VehicleParams) -> RelativeRates
     let lat = m.vys + p.lf * m.rs;
     RelativeRates {
         dxr: -m.vxl + rel.dyr * m.rl + m.vxs * c + lat * s,
-        dyr: (p.lr - rel.dxr) * m.rl - m.vxs * s + lat * c,
+        dyr: (p.lr - rel.dxr) * m.rl - m.vxs * s + lat * c - m.vyl,
         psi_r: m.rl - m.rs,
     }
 }

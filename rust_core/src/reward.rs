@@ -99,7 +99,7 @@ impl RewardParams {
             *c = -dt * w * (v / s).powi(2).min(1.0);
         }
         let [spacing, lateral, heading, accel, jerk, steering_rate] = cost;
-        RewardTerms { alive: dt * self.alive, spacing, lateral, heading, accel, jerk, steering_rate, penalty: -penalty }
+        RewardTerms { alive: dt * self.alive, spacing, lateral, heading, accel, jerk, steering_rate, penalty: -penalty, string: 0.0 }
     }
 }
 
@@ -140,15 +140,18 @@ pub struct RewardTerms {
     pub steering_rate: f64,
     /// Termination penalty.
     pub penalty: f64,
+    /// A platoon's string term: the spacing costs of the followers behind (or all), weighted by
+    /// `platoon.string_weight` (0 for the pair).
+    pub string: f64,
 }
 
 impl RewardTerms {
     /// Names, in the order of [`RewardTerms::values`].
-    pub const NAMES: [&'static str; 8] = ["alive", "spacing", "lateral", "heading", "accel", "jerk", "steering_rate", "penalty"];
+    pub const NAMES: [&'static str; 9] = ["alive", "spacing", "lateral", "heading", "accel", "jerk", "steering_rate", "penalty", "string"];
 
     /// The terms in the order of [`RewardTerms::NAMES`].
-    pub fn values(&self) -> [f64; 8] {
-        [self.alive, self.spacing, self.lateral, self.heading, self.accel, self.jerk, self.steering_rate, self.penalty]
+    pub fn values(&self) -> [f64; 9] {
+        [self.alive, self.spacing, self.lateral, self.heading, self.accel, self.jerk, self.steering_rate, self.penalty, self.string]
     }
 
     /// The reward: the sum of the terms.

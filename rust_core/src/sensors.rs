@@ -144,17 +144,76 @@ impl SensorParams {
     }
 }
 
+/// One sampled signal: a delay line, a sample rate with zero-order hold, dropout and noise. The
+/// sensors' channels and the V2V link are made of it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampledChannel {
+    params: Channel,
+    held: f64,
+    last_sample: u64,
+    delay: DelayLine<f64>,
+}
+
+impl SampledChannel {
+    /// A channel sampled on a physics clock of `physics_hz`.
+    pub fn new(params: Channel, physics_hz: f64) -> Self {
+        Self { params, held: 0.0, last_sample: 0, delay: DelayLine::new(DelayLine::<f64>::steps(params.delay, physics_hz), 0.0) }
+    }
+
+    /// The reading at physics step `step` of the true value `truth` (`step == 0`: the first
+    /// reading, never lost, with a history of the initial value); noise and dropout from `rng`.
+    #[inline]
+    pub fn sample(&mut self, truth: f64, step: u64, physics_hz: f64, rng: &mut ChaCha8Rng) -> f64 {
+        let ch = self.params;
+        let value = if step == 0 {
+            // Before any history, the channel has seen the initial state forever.
+            self.delay.fill(truth);
+            truth
+        } else {
+            self.delay.push(truth)
+        };
+        let due = if ch.rate_hz == 0.0 {
+            true
+        } else {
+            // Index of the sample period that `step` falls in.
+            let idx = (step as f64 * ch.rate_hz / physics_hz + 1e-9).floor() as u64;
+            let due = step == 0 || idx != self.last_sample;
+            self.last_sample = idx;
+            due
+        };
+        // The first reading is never lost: the observers start from it.
+        if due && !(ch.dropout > 0.0 && step > 0 && unit(rng) < ch.dropout) {
+            let noise = if ch.noise_std > 0.0 {
+                ch.noise_std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)
+            } else {
+                0.0
+            };
+            self.held = value + noise;
+        }
+        self.held
+    }
+
+    /// The last reading.
+    pub fn last(&self) -> f64 {
+        self.held
+    }
+
+    /// Checks a restored channel.
+    pub fn validate(&self, field: &str) -> Result<()> {
+        self.delay.validate(field)
+    }
+}
+
 /// The sensor suite of one follower: seeded noise and dropout, delay lines, zero-order holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sensors {
-    channels: [Channel; CHANNELS],
     /// Every channel ideal: readings are the truth.
     ideal: bool,
     physics_hz: f64,
     rng: ChaCha8Rng,
+    channels: [SampledChannel; CHANNELS],
+    /// The readings of an ideal suite (which skips the channels).
     held: [f64; CHANNELS],
-    last_sample: [u64; CHANNELS],
-    delays: [DelayLine<f64>; CHANNELS],
 }
 
 impl Sensors {
@@ -162,20 +221,18 @@ impl Sensors {
     pub fn new(params: &SensorParams, physics_hz: f64, seed: u64) -> Self {
         let channels = params.channels();
         Self {
-            channels,
             ideal: channels.iter().all(Channel::is_ideal),
             physics_hz,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            channels: channels.map(|c| SampledChannel::new(c, physics_hz)),
             held: [0.0; CHANNELS],
-            last_sample: [0; CHANNELS],
-            delays: channels.map(|c| DelayLine::new(DelayLine::<f64>::steps(c.delay, physics_hz), 0.0)),
         }
     }
 
     /// Checks a restored suite.
     pub fn validate(&self) -> Result<()> {
-        for (name, d) in NAMES.iter().zip(&self.delays) {
-            d.validate(&join("sensors", name))?;
+        for (name, c) in NAMES.iter().zip(&self.channels) {
+            c.validate(&join("sensors", name))?;
         }
         Ok(())
     }
@@ -189,32 +246,8 @@ impl Sensors {
             return *truth;
         }
         let truth = truth.to_array();
-        for (i, &ch) in self.channels.iter().enumerate() {
-            let value = if step == 0 {
-                // Before any history, the channel has seen the initial state forever.
-                self.delays[i].fill(truth[i]);
-                truth[i]
-            } else {
-                self.delays[i].push(truth[i])
-            };
-            let due = if ch.rate_hz == 0.0 {
-                true
-            } else {
-                // Index of the sample period that `step` falls in.
-                let idx = (step as f64 * ch.rate_hz / self.physics_hz + 1e-9).floor() as u64;
-                let due = step == 0 || idx != self.last_sample[i];
-                self.last_sample[i] = idx;
-                due
-            };
-            // The first reading is never lost: the observers start from it.
-            if due && !(ch.dropout > 0.0 && step > 0 && unit(&mut self.rng) < ch.dropout) {
-                let noise = if ch.noise_std > 0.0 {
-                    ch.noise_std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, &mut self.rng)
-                } else {
-                    0.0
-                };
-                self.held[i] = value + noise;
-            }
+        for (i, c) in self.channels.iter_mut().enumerate() {
+            self.held[i] = c.sample(truth[i], step, self.physics_hz, &mut self.rng);
         }
         Measurement::from_array(self.held)
     }

@@ -1,5 +1,9 @@
-//! One leader-follower pair: plant (both cars, RK4 in the global frame), sensors and observers,
-//! advanced one control period at a time.
+//! A leader and its followers (one for the pair, up to 64 in a platoon): each follower's plant
+//! (RK4 in the global frame), sensors aimed at its predecessor, observers, actuators, and in a
+//! CACC platoon the V2V link; advanced one control period at a time.
+//!
+//! Per physics step: every follower's RK4 step under its (actuated) command, the leader's step,
+//! then every follower's sensors, observers and V2V on the new state of its predecessor.
 
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
@@ -11,23 +15,26 @@ use crate::error::{Error, Result};
 use crate::integrate::rk4;
 use crate::leader::{HeadingSample, LeaderKinematics, LeaderModel, LeaderState};
 use crate::observer::{Estimates, Observers};
+use crate::platoon::{Autopilot, FollowerParams, pose};
 use crate::pose::{Pose, sin_cos_near};
-use crate::relative::{PairMotion, Relative, RelativeRates, geometry, rates};
+use crate::randomize::mix;
+use crate::relative::{PairMotion, Relative, RelativeRates, geometry_between, rates};
 use crate::scenario::Scenario;
 use crate::sensors::{Measurement, Sensors};
-use crate::vehicle::{Command, VehicleModel, VehicleState};
+use crate::v2v::V2vLink;
+use crate::vehicle::{Command, VehicleModel, VehicleParams, VehicleState};
 
-/// The plant's exact state of the pair at one instant. For logging, rewards and tests: the
-/// controller never sees it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The plant's exact state of one follower and its predecessor at one instant. For logging,
+/// rewards and tests: the controller never sees it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Truth {
     /// Time [s].
     pub t: f64,
     /// The follower.
     pub follower: VehicleState,
-    /// The leader's integrated state.
+    /// The predecessor's position (the leader's integrated state, or the car in front).
     pub leader: LeaderState,
-    /// The leader's motion.
+    /// The predecessor's motion.
     pub leader_kin: LeaderKinematics,
     /// Relative position and heading.
     pub rel: Relative,
@@ -38,20 +45,37 @@ pub struct Truth {
     /// Follower's lateral acceleration `vy' + vx r` [m/s^2].
     pub lateral_accel: f64,
     /// The follower's front point S across the road, from the right lane's centre [m] (for
-    /// scripted leaders, the leader's position across the road plus `dyr`; without lanes, from
-    /// the recorded leader's path).
+    /// scripted leaders, the predecessor's position across the road plus `dyr`; without lanes,
+    /// from the recorded leader's path).
     pub road_lateral: f64,
-    /// The leader across the road, in the same reference [m].
+    /// The predecessor across the road, in the same reference [m].
     pub road_lateral_leader: f64,
     /// The road's heading at the leader [rad].
     pub road_heading: f64,
 }
 
 impl Truth {
-    /// Gap from the follower's front axle to the leader's rear axle, `-dxr` [m].
+    /// Gap from the follower's front axle to the predecessor's rear axle, `-dxr` [m].
     pub fn gap(&self) -> f64 {
         -self.rel.dxr
     }
+}
+
+/// One follower's own state: plant, sensors, observers, command, actuators, V2V link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FollowerState {
+    /// The plant.
+    pub vehicle: VehicleState,
+    /// The observers.
+    pub observers: Observers,
+    /// The sensors' held readings and noise stream.
+    pub sensors: Sensors,
+    /// The command being held (after saturation).
+    pub command: Command,
+    /// The actuators between the command and the plant (unused while they are ideal).
+    pub actuators: Actuators,
+    /// What it receives from its predecessor (CACC platoons only).
+    pub v2v: Option<V2vLink>,
 }
 
 /// The complete, restorable state of a [`Sim`] (everything but the configuration).
@@ -61,21 +85,21 @@ pub struct SimState {
     pub scenario: Scenario,
     /// Physics steps taken.
     pub step: u64,
-    /// The follower.
-    pub follower: VehicleState,
     /// The leader.
     pub leader: LeaderState,
-    /// The observers.
-    pub observers: Observers,
-    /// The sensors' held readings and noise stream.
-    pub sensors: Sensors,
-    /// The command being held (after saturation).
-    pub command: Command,
-    /// The actuators between the command and the plant (unused while they are ideal).
-    pub actuators: Actuators,
+    /// The followers, front to back.
+    pub followers: Vec<FollowerState>,
 }
 
-/// One pair, stepped at the control rate.
+/// A follower's fixed parts: its car's model on the road.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Unit {
+    model: VehicleModel,
+    /// Whether commands reach the plant unchanged (the paper's ideal actuators).
+    ideal_actuators: bool,
+}
+
+/// A leader and its followers, stepped at the control rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sim {
     cfg: Config,
@@ -86,50 +110,82 @@ pub struct Sim {
     heading: HeadingSample,
     /// The segment of a recorded leader's trajectory reached (a search hint).
     hint: usize,
-    model: VehicleModel,
-    /// Whether commands reach the plant unchanged (the paper's ideal actuators).
-    ideal_actuators: bool,
+    units: Vec<Unit>,
+    /// Each follower's `(sin psi, cos psi)` after the last physics step (scratch).
+    trig: Vec<(f64, f64)>,
+}
+
+/// Seed of follower `i`'s sensor noise from the episode's noise seed (follower 0: the seed).
+fn follower_seed(seed: u64, i: usize) -> u64 {
+    if i == 0 { seed } else { mix(seed ^ (i as u64).wrapping_mul(0xA24B_AED4_963E_E407)) }
 }
 
 impl Sim {
     /// A pair at the start of `scenario`; `seed` fixes the sensor noise.
     pub fn new(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
+        let first = scenario.follower_start;
+        Self::platoon(cfg, &[FollowerParams::nominal(cfg, 0)], &[first], scenario, seed)
+    }
+
+    /// A leader at the start of `scenario` and one follower per entry of `params`, starting at
+    /// `starts`; `seed` fixes the sensor noise and V2V losses.
+    pub fn platoon(cfg: &Config, params: &[FollowerParams], starts: &[VehicleState], scenario: Scenario, seed: u64) -> Result<Self> {
         cfg.validate()?;
         scenario.validate("scenario")?;
-        let sensors = Sensors::new(&cfg.sensors, cfg.timing.physics_hz, seed);
-        let st = SimState {
-            follower: scenario.follower_start,
-            leader: scenario.leader_start,
-            scenario,
-            step: 0,
-            observers: Observers::new(&cfg.observer, &Measurement::default()),
-            sensors,
-            command: Command::default(),
-            actuators: Actuators::new(&cfg.actuators, cfg.timing.physics_dt()),
-        };
-        let mut sim = Self {
-            cfg: *cfg,
-            dt: cfg.timing.physics_dt(),
-            substeps: cfg.timing.substeps(),
-            st,
-            heading: HeadingSample::default(),
-            hint: 0,
-            model: VehicleModel::on_road(&cfg.vehicle, cfg.road.adhesion()),
-            ideal_actuators: cfg.actuators.is_ideal(),
-        };
+        if params.is_empty() || params.len() != starts.len() {
+            return Err(Error::Shape { field: "followers".into(), got: starts.len(), expected: params.len().max(1) });
+        }
+        let (hz, dt) = (cfg.timing.physics_hz, cfg.timing.physics_dt());
+        let cacc = cfg.platoon.controller == Autopilot::Cacc;
+        let followers = params
+            .iter()
+            .zip(starts)
+            .enumerate()
+            .map(|(i, (p, start))| FollowerState {
+                vehicle: *start,
+                observers: Observers::new(&cfg.observer, &Measurement::default()),
+                sensors: Sensors::new(&p.sensors, hz, follower_seed(seed, i)),
+                command: Command::default(),
+                actuators: Actuators::new(&p.actuators, dt),
+                v2v: cacc.then(|| V2vLink::new(&cfg.v2v, hz, mix(follower_seed(seed, i) ^ 0x5851_F42D_4C95_7F2D))),
+            })
+            .collect();
+        let units = params.iter().map(|p| Unit { model: VehicleModel::on_road(&p.vehicle, cfg.road.adhesion()), ideal_actuators: p.actuators.is_ideal() }).collect();
+        let st = SimState { leader: scenario.leader_start, scenario, step: 0, followers };
+        let trig = st.followers.iter().map(|f| f.vehicle.psi.sin_cos()).collect();
+        let mut sim = Self { cfg: cfg.clone(), dt, substeps: cfg.timing.substeps(), st, heading: HeadingSample::default(), hint: 0, units, trig };
         sim.heading = sim.leader_heading();
         let vxl = match &sim.st.scenario.leader {
             LeaderModel::Scripted(p) => p.speed.at(0.0).0,
             LeaderModel::Recorded(r) => r.at(0.0, 0).2,
         };
-        let first = sim.st.sensors.measure(&sim.measurable(sim.st.follower.psi.sin_cos(), vxl), 0);
-        sim.st.observers = Observers::new(&cfg.observer, &first);
+        let accel0 = sim.kinematics().accel;
+        for i in 0..sim.len() {
+            let truth = sim.measurable(i, vxl);
+            let f = &mut sim.st.followers[i];
+            let first = f.sensors.measure(&truth, 0);
+            f.observers = Observers::new(&cfg.observer, &first);
+            if let Some(link) = f.v2v.as_mut() {
+                link.update(if i == 0 { accel0 } else { 0.0 }, 0);
+            }
+        }
         Ok(sim)
+    }
+
+    /// Number of followers.
+    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
+    pub fn len(&self) -> usize {
+        self.st.followers.len()
     }
 
     /// The configuration.
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// Follower `i`'s car.
+    pub fn vehicle(&self, i: usize) -> &VehicleParams {
+        &self.units[i].model.params
     }
 
     /// The episode's scenario.
@@ -152,29 +208,47 @@ impl Sim {
         self.time() >= self.st.scenario.duration - 0.5 * self.dt
     }
 
-    /// The command being held (after saturation).
+    /// The command follower 0 holds (after saturation).
     pub fn command(&self) -> Command {
-        self.st.command
+        self.st.followers[0].command
     }
 
-    /// What the actuators apply to the plant now (the command itself while they are ideal).
+    /// What follower `i`'s actuators apply to its plant now (the command itself while they are
+    /// ideal).
+    pub fn applied_by(&self, i: usize) -> Command {
+        let f = &self.st.followers[i];
+        if self.units[i].ideal_actuators { f.command } else { f.actuators.applied }
+    }
+
+    /// What follower 0's actuators apply now.
     pub fn applied(&self) -> Command {
-        if self.ideal_actuators { self.st.command } else { self.st.actuators.applied }
+        self.applied_by(0)
     }
 
-    /// What the follower's controller may read.
+    /// What follower `i`'s controller may read: its sensors, observers and V2V.
+    pub fn input_of(&self, i: usize) -> ControllerInput {
+        let f = &self.st.followers[i];
+        ControllerInput { meas: f.sensors.last(), est: f.observers.estimates(), predecessor_accel: f.v2v.as_ref().map(V2vLink::received) }
+    }
+
+    /// What follower 0's controller may read.
     pub fn input(&self) -> ControllerInput {
-        ControllerInput { meas: self.st.sensors.last(), est: self.st.observers.estimates() }
+        self.input_of(0)
     }
 
-    /// The observers' estimates.
+    /// Follower 0's observers' estimates.
     pub fn estimates(&self) -> Estimates {
-        self.st.observers.estimates()
+        self.st.followers[0].observers.estimates()
+    }
+
+    /// Follower `i`'s observers' estimates.
+    pub fn estimates_of(&self, i: usize) -> Estimates {
+        self.st.followers[i].observers.estimates()
     }
 
     /// Whether the plant's state is finite.
     pub fn is_finite(&self) -> bool {
-        self.st.follower.is_finite() && self.st.leader.to_vector().iter().all(|v| v.is_finite())
+        self.st.followers.iter().all(|f| f.vehicle.is_finite()) && self.st.leader.to_vector().iter().all(|v| v.is_finite())
     }
 
     /// A copy of the full state, to branch rollouts.
@@ -185,12 +259,23 @@ impl Sim {
     /// Restores a state taken from a `Sim` with the same configuration.
     pub fn set_state(&mut self, st: SimState) -> Result<()> {
         st.scenario.validate("state.scenario")?;
-        if !(st.follower.is_finite() && st.leader.to_vector().iter().all(|v| v.is_finite())) {
+        if st.followers.len() != self.len() {
+            return Err(Error::State(format!("the state has {} followers, this env {}", st.followers.len(), self.len())));
+        }
+        if !(st.followers.iter().all(|f| f.vehicle.is_finite()) && st.leader.to_vector().iter().all(|v| v.is_finite())) {
             return Err(Error::State("state holds non-finite values".into()));
         }
-        st.sensors.validate()?;
-        st.actuators.validate()?;
+        for f in &st.followers {
+            f.sensors.validate()?;
+            f.actuators.validate()?;
+            if let Some(link) = &f.v2v {
+                link.validate()?;
+            }
+        }
         self.st = st;
+        for (t, f) in self.trig.iter_mut().zip(&self.st.followers) {
+            *t = f.vehicle.psi.sin_cos();
+        }
         self.heading = self.leader_heading();
         Ok(())
     }
@@ -211,79 +296,134 @@ impl Sim {
         }
     }
 
-    /// The true values of the measured signals, given the follower's `(sin psi, cos psi)`.
-    fn measurable(&self, trig: (f64, f64), vxl: f64) -> Measurement {
-        let (f, l, h) = (&self.st.follower, &self.st.leader, &self.heading);
-        let fp = Pose { x: f.x, y: f.y, psi: f.psi, sin: trig.0, cos: trig.1 };
-        let lp = Pose { x: l.x, y: l.y, psi: h.psi, sin: h.sin, cos: h.cos };
-        let rel = geometry(&fp, &lp, &self.cfg.vehicle);
+    /// Follower `i`'s predecessor: its pose and the distance of its rear axle behind its CG.
+    fn predecessor(&self, i: usize) -> (Pose, f64) {
+        if i == 0 {
+            let (l, h) = (&self.st.leader, &self.heading);
+            (Pose { x: l.x, y: l.y, psi: h.psi, sin: h.sin, cos: h.cos }, self.cfg.vehicle.lr)
+        } else {
+            (pose(&self.st.followers[i - 1].vehicle, self.trig[i - 1]), self.units[i - 1].model.params.lr)
+        }
+    }
+
+    /// The true values of follower `i`'s measured signals; `vxl` the leader's speed.
+    fn measurable(&self, i: usize, vxl: f64) -> Measurement {
+        let f = &self.st.followers[i].vehicle;
+        let (lp, lr) = self.predecessor(i);
+        let rel = geometry_between(&pose(f, self.trig[i]), self.units[i].model.params.lf, &lp, lr);
+        let vxl = if i == 0 { vxl } else { self.st.followers[i - 1].vehicle.vx };
         Measurement { vxl, vxs: f.vx, psi_s: f.psi, rs: f.r, vys: f.vy, dxr: rel.dxr, dyr: rel.dyr, psi_r: rel.psi_r }
     }
 
-    /// The plant's exact state now.
+    /// Follower `i`'s derivative under its applied command.
+    fn derivative_of(&self, i: usize) -> VehicleState {
+        let f = &self.st.followers[i].vehicle;
+        self.units[i].model.derivative(f, f.psi.sin_cos(), &self.applied_by(i))
+    }
+
+    /// The plant's exact state of follower 0 and the leader now.
     pub fn truth(&self) -> Truth {
-        let (f, l) = (self.st.follower, self.st.leader);
-        let veh = &self.cfg.vehicle;
-        let k = self.kinematics();
-        let rel = geometry(&f.pose(), &Pose { x: l.x, y: l.y, psi: k.psi, sin: k.sin_psi, cos: k.cos_psi }, veh);
-        let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r };
-        let d = self.model.derivative(&f, f.psi.sin_cos(), &self.applied());
-        let (road_lateral, road_lateral_leader, road_heading) = match &self.st.scenario.leader {
-            LeaderModel::Scripted(_) => {
-                let lateral = self.st.scenario.leader_lateral + l.lane_offset + rel.dyr;
-                (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
-            }
-            LeaderModel::Recorded(r) => {
-                let (sin, cos) = f.psi.sin_cos();
-                let p = r.road((f.x + veh.lf * cos, f.y + veh.lf * sin), self.time());
-                (p.lateral, p.lateral_leader, p.heading)
-            }
-        };
-        Truth {
-            t: self.time(),
-            follower: f,
-            leader: l,
-            leader_kin: k,
-            rel,
-            rates: rates(&rel, &motion, veh),
-            accel: d.vx,
-            lateral_accel: d.vy + f.vx * f.r,
-            road_lateral,
-            road_lateral_leader,
-            road_heading,
+        let mut t = [Truth::default(); 1];
+        self.truths(&mut t);
+        t[0]
+    }
+
+    /// The plant's exact state now of every follower (`out[i]`) and its predecessor.
+    pub fn truths(&self, out: &mut [Truth]) {
+        let k0 = self.kinematics();
+        let time = self.time();
+        for i in 0..out.len().min(self.len()) {
+            let f = self.st.followers[i].vehicle;
+            let p = &self.units[i].model.params;
+            let (l, k, lr) = if i == 0 {
+                (self.st.leader, k0, self.cfg.vehicle.lr)
+            } else {
+                let v = self.st.followers[i - 1].vehicle;
+                let d = out[i - 1].accel;
+                let dr = self.derivative_of(i - 1).r;
+                let (sin_psi, cos_psi) = v.psi.sin_cos();
+                let road = out[i - 1].road_heading;
+                let k = LeaderKinematics { v: v.vx, accel: d, psi: v.psi, sin_psi, cos_psi, yaw_rate: v.r, yaw_accel: dr, psi_lane: v.psi - road, lateral_speed: v.vy };
+                (LeaderState { x: v.x, y: v.y, ..Default::default() }, k, self.units[i - 1].model.params.lr)
+            };
+            let rel = geometry_between(&f.pose(), p.lf, &Pose { x: l.x, y: l.y, psi: k.psi, sin: k.sin_psi, cos: k.cos_psi }, lr);
+            let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r, vyl: k.lateral_speed };
+            let d = self.derivative_of(i);
+            let (road_lateral, road_lateral_leader, road_heading) = match &self.st.scenario.leader {
+                LeaderModel::Scripted(_) if i == 0 => {
+                    let lateral = self.st.scenario.leader_lateral + l.lane_offset + rel.dyr;
+                    (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
+                }
+                // Across the road, a follower sits where its predecessor's front does, plus its
+                // own offset (to the angles' first order, as the pair's).
+                LeaderModel::Scripted(_) => (out[i - 1].road_lateral + rel.dyr, out[i - 1].road_lateral, out[i - 1].road_heading),
+                LeaderModel::Recorded(r) => {
+                    let (sin, cos) = f.psi.sin_cos();
+                    let pos = r.road((f.x + p.lf * cos, f.y + p.lf * sin), time);
+                    let lateral_leader = if i == 0 { pos.lateral_leader } else { out[i - 1].road_lateral };
+                    (pos.lateral, lateral_leader, pos.heading)
+                }
+            };
+            out[i] = Truth {
+                t: time,
+                follower: f,
+                leader: l,
+                leader_kin: k,
+                rel,
+                rates: rates(&rel, &motion, &VehicleParams { lf: p.lf, lr, ..*p }),
+                accel: d.vx,
+                lateral_accel: d.vy + f.vx * f.r,
+                road_lateral,
+                road_lateral_leader,
+                road_heading,
+            };
         }
     }
 
-    /// Advances one control period holding `cmd` (saturated to the actuators' ranges), which
-    /// reaches the plant through the actuators. A non-finite command is rejected and leaves the
-    /// state unchanged.
+    /// Advances one control period, follower 0 holding `cmd` (a pair's step).
     pub fn step(&mut self, cmd: Command) -> Result<()> {
-        for (name, v) in [("command.torque", cmd.torque), ("command.steering", cmd.steering)] {
-            if !v.is_finite() {
-                return Err(Error::NonFiniteAction { field: name.into(), value: v });
+        self.step_all(&[cmd])
+    }
+
+    /// Advances one control period, follower `i` holding `cmds[i]` (saturated to its actuators'
+    /// ranges), which reaches its plant through its actuators. A non-finite command is rejected
+    /// and leaves the state unchanged.
+    pub fn step_all(&mut self, cmds: &[Command]) -> Result<()> {
+        if cmds.len() != self.len() {
+            return Err(Error::Shape { field: "commands".into(), got: cmds.len(), expected: self.len() });
+        }
+        for (i, cmd) in cmds.iter().enumerate() {
+            for (name, v) in [("torque", cmd.torque), ("steering", cmd.steering)] {
+                if !v.is_finite() {
+                    let field = if self.len() == 1 { format!("command.{name}") } else { format!("command[{i}].{name}") };
+                    return Err(Error::NonFiniteAction { field, value: v });
+                }
             }
         }
-        let cmd = self.cfg.vehicle.saturate(cmd);
-        let model = self.model;
+        for (i, cmd) in cmds.iter().enumerate() {
+            self.st.followers[i].command = self.units[i].model.params.saturate(*cmd);
+        }
         // Restart the leader's heading chain exactly at every control step, so that a restored
         // state continues bit for bit.
         self.heading = self.leader_heading();
         let mut vxl;
-        self.st.command = cmd;
         for _ in 0..self.substeps {
             let t = self.time();
-            let cmd = if self.ideal_actuators { cmd } else { self.st.actuators.update(cmd) };
-            // Follower: RK4 in the global frame, stage trigonometry from the step's start.
-            let f0 = self.st.follower;
-            let trig0 = f0.psi.sin_cos();
-            let rhs = |_t: f64, x: &SVector<f64, 6>| {
-                let s = VehicleState::from_vector(x);
-                model.derivative(&s, sin_cos_near(s.psi, f0.psi, trig0), &cmd).to_vector()
-            };
-            let mut f1 = VehicleState::from_vector(&rk4(rhs, t, &f0.to_vector(), self.dt));
-            // No reversing: a car braking to a stop stays stopped (MODEL.md "Low speed").
-            f1.vx = f1.vx.max(0.0);
-            self.st.follower = f1;
+            for (i, (f, unit)) in self.st.followers.iter_mut().zip(&self.units).enumerate() {
+                let cmd = if unit.ideal_actuators { f.command } else { f.actuators.update(f.command) };
+                // RK4 in the global frame, stage trigonometry from the step's start.
+                let (f0, model) = (f.vehicle, unit.model);
+                let trig0 = f0.psi.sin_cos();
+                let rhs = |_t: f64, x: &SVector<f64, 6>| {
+                    let s = VehicleState::from_vector(x);
+                    model.derivative(&s, sin_cos_near(s.psi, f0.psi, trig0), &cmd).to_vector()
+                };
+                let mut f1 = VehicleState::from_vector(&rk4(rhs, t, &f0.to_vector(), self.dt));
+                // No reversing: a car braking to a stop stays stopped (MODEL.md "Low speed").
+                f1.vx = f1.vx.max(0.0);
+                f.vehicle = f1;
+                self.trig[i] = sin_cos_near(f1.psi, f0.psi, trig0);
+            }
             (self.st.leader, self.heading, vxl) = match &self.st.scenario.leader {
                 // Scripted: exact distance, Simpson in space.
                 LeaderModel::Scripted(p) => p.advance(t, self.dt, &self.st.leader, &self.heading),
@@ -294,10 +434,27 @@ impl Sim {
                 }
             };
             self.st.step += 1;
-            let truth = self.measurable(sin_cos_near(f1.psi, f0.psi, trig0), vxl);
-            let meas = self.st.sensors.measure(&truth, self.st.step);
-            self.st.observers.update(&meas, self.dt);
+            let step = self.st.step;
+            for i in 0..self.len() {
+                let truth = self.measurable(i, vxl);
+                let f = &mut self.st.followers[i];
+                let meas = f.sensors.measure(&truth, step);
+                f.observers.update(&meas, self.dt);
+            }
+            if self.st.followers[0].v2v.is_some() {
+                self.broadcast(step);
+            }
         }
         Ok(())
+    }
+
+    /// Every follower receives its predecessor's acceleration (CACC platoons).
+    fn broadcast(&mut self, step: u64) {
+        for i in (0..self.len()).rev() {
+            let accel = if i == 0 { self.kinematics().accel } else { self.derivative_of(i - 1).vx };
+            if let Some(link) = self.st.followers[i].v2v.as_mut() {
+                link.update(accel, step);
+            }
+        }
     }
 }

@@ -5,8 +5,9 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use crate::classical::{ClassicalController, HeadwayPdParams, IdmParams, Longitudinal};
 use crate::config::Config;
-use crate::controller::ControllerInput;
+use crate::controller::{ControllerInput, ControllerState, SlidingModeController};
 use crate::error::{Error, Result};
 use crate::observation::{COMMON_LEN, OBS_MAX, ObservationMode, scale_into};
 use crate::observer::Estimates;
@@ -18,6 +19,7 @@ use crate::pose::Pose;
 use crate::relative::{PairMotion, geometry, rates};
 use crate::trajectory::{self, RecordedLeader, TrajectorySet};
 use crate::sensors::Measurement;
+use crate::platoon::{Autopilot, FollowerParams, MAX_FOLLOWERS, StringScope, line_up};
 use crate::sim::{Sim, SimState, Truth};
 use crate::termination::TerminationReason;
 use crate::vehicle::{Command, VehicleParams, VehicleState};
@@ -85,26 +87,25 @@ pub const INFO_FIELDS: [&str; 42] = [
 /// Number of diagnostics.
 pub const INFO_LEN: usize = INFO_FIELDS.len();
 
-/// What one step returns besides the observation.
+/// What one step returns besides the observation (of the primary follower: the pair's, or the
+/// agent's in a platoon; every follower's are in [`Task::row_terms`] and [`Task::row_reason`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepOutcome {
     /// The reward (sum of `terms`).
     pub reward: f64,
-    /// Ended by a failure.
+    /// Ended by a failure (anywhere in a platoon).
     pub terminated: bool,
     /// Ended by the scenario's duration.
     pub truncated: bool,
-    /// Why it terminated.
+    /// Why it terminated (the first follower that failed).
     pub reason: Option<TerminationReason>,
     /// The reward's terms.
     pub terms: RewardTerms,
 }
 
-/// The task's own per-episode state (the pair's lives in [`SimState`]).
+/// One follower's own episode state.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeState {
-    /// The episode's seed.
-    pub seed: u64,
+pub struct FollowerEpisode {
     /// The last (clipped) action.
     pub last_action: [f64; 2],
     /// Acceleration after the previous step [m/s^2].
@@ -113,36 +114,68 @@ pub struct EpisodeState {
     pub jerk: f64,
     /// Steering rate of the last step [rad/s].
     pub steering_rate: f64,
-    /// Whether the episode has ended.
-    pub done: bool,
     /// The last step's reward terms.
     pub terms: RewardTerms,
-    /// Why it terminated.
+    /// Why this follower ended the episode, if it did.
     pub reason: Option<TerminationReason>,
+    /// The state of its controller, if no agent drives it.
+    pub pilot: Option<ControllerState>,
+}
+
+/// The task's own per-episode state (the cars' lives in [`SimState`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeState {
+    /// The episode's seed.
+    pub seed: u64,
+    /// Whether the episode has ended.
+    pub done: bool,
+    /// Each follower's.
+    pub followers: Vec<FollowerEpisode>,
 }
 
 /// The complete, restorable state of a [`Task`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskState {
-    /// The pair.
+    /// The cars.
     pub sim: SimState,
     /// The episode.
     pub episode: EpisodeState,
 }
 
-/// One car-following environment.
+/// The controller of a follower that no agent drives.
+#[derive(Debug, Clone, PartialEq)]
+enum Pilot {
+    Sliding(Box<SlidingModeController>),
+    Classical(Box<ClassicalController>),
+}
+
+/// One car-following environment: a leader and one follower (the pair) or a platoon.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {
     /// The configuration as given (the sim runs the episode's draw of it).
     cfg: Config,
     /// Where recorded leaders come from (the trajectory scenario).
     trajectories: Option<Arc<TrajectorySet>>,
-    /// The episode's physical parameters.
-    params: EpisodeParams,
+    /// Each follower's physical parameters this episode.
+    params: Vec<EpisodeParams>,
     sim: Sim,
     st: EpisodeState,
-    /// `sim.truth()` now (derived, kept to spare recomputing it per step).
-    truth: Truth,
+    /// `sim.truths()` now (derived, kept to spare recomputing it per step).
+    truth: Vec<Truth>,
+    /// The controllers of the followers no agent drives.
+    pilots: Vec<Option<Pilot>>,
+    /// The commands of the current step (scratch).
+    cmds: Vec<Command>,
+    /// Each follower's action, controller state and steering before the current step (scratch).
+    plan: Vec<Plan>,
+}
+
+/// What a step does for one follower, decided before anything moves.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Plan {
+    action: [f64; 2],
+    pilot: Option<ControllerState>,
+    steering: f64,
 }
 
 /// Sensor-noise seed for an episode seed (a different stream from the scenario's).
@@ -150,10 +183,30 @@ fn noise_seed(seed: u64) -> u64 {
     mix(seed ^ 0x9E37_79B9_7F4A_7C15)
 }
 
-/// The configuration an episode of `seed` runs (the draws of `cfg.randomize`) and its
-/// physical parameters.
-fn episode_config(cfg: &Config, seed: u64) -> (Config, EpisodeParams) {
-    if cfg.randomize.is_empty() { (*cfg, EpisodeParams::of(cfg, 1.0)) } else { cfg.randomize.apply(cfg, seed) }
+/// The configuration an episode of `seed` runs (the draws of `cfg.randomize`: road, and the
+/// first follower's car, sensors and actuators), and every follower's parameters and physical
+/// parameters (each follower's drawn from its own stream).
+fn episode_config(cfg: &Config, seed: u64) -> (Config, Vec<FollowerParams>, Vec<EpisodeParams>) {
+    let n = cfg.platoon.followers as usize;
+    let overrides = !cfg.platoon.vehicles.is_empty();
+    let nominal = |i: usize| {
+        let f = FollowerParams::nominal(cfg, i);
+        if overrides { Config { vehicle: f.vehicle, ..cfg.clone() } } else { cfg.clone() }
+    };
+    let draw = |c: &Config, s: u64| if c.randomize.is_empty() { (c.clone(), EpisodeParams::of(c, 1.0)) } else { c.randomize.apply(c, s) };
+    let (episode, first) = draw(&nominal(0), seed);
+    let mut params = vec![FollowerParams { vehicle: episode.vehicle, sensors: episode.sensors, actuators: episode.actuators }];
+    let mut drawn = vec![first];
+    for i in 1..n {
+        let (mut c, mut p) = draw(&nominal(i), mix(seed ^ (i as u64).wrapping_mul(0x9FB2_1C65_1E98_DF25)));
+        // One road for the whole platoon: the first follower's draw.
+        c.road = episode.road;
+        p.surface = first.surface;
+        p.friction = first.friction;
+        params.push(FollowerParams { vehicle: c.vehicle, sensors: c.sensors, actuators: c.actuators });
+        drawn.push(p);
+    }
+    (episode, params, drawn)
 }
 
 impl Task {
@@ -165,40 +218,75 @@ impl Task {
     /// A task whose leaders may come from `trajectories` (the trajectory scenario needs them).
     pub fn with_trajectories(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let (episode, params) = episode_config(cfg, seed);
+        let (episode, params, drawn) = episode_config(cfg, seed);
         let scenario = match (&trajectories, cfg.scenario) {
             (Some(set), ScenarioName::Trajectory) => {
                 set.check(&cfg.trajectory)?;
                 trajectory::scenario(set, seed, &episode)?
             }
+            (_, ScenarioName::Excitation) => Scenario::excitation(&episode.vehicle, &episode.road, &cfg.excitation, &cfg.random, &cfg.spacing, seed)?,
             // On the episode's road: a random leader stays within the grip it draws.
             _ => Scenario::build(cfg.scenario, &episode.vehicle, &episode.road, &cfg.random, seed)?,
         };
-        Self::start(cfg, trajectories, episode, params, scenario, seed)
+        Self::start(cfg, trajectories, episode, params, drawn, scenario, seed)
     }
 
     /// A task on a given scenario (e.g. a user-scripted leader).
     pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let (episode, params) = episode_config(cfg, seed);
-        Self::start(cfg, None, episode, params, scenario, seed)
+        let (episode, params, drawn) = episode_config(cfg, seed);
+        Self::start(cfg, None, episode, params, drawn, scenario, seed)
     }
 
-    fn start(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, episode: Config, params: EpisodeParams, scenario: Scenario, seed: u64) -> Result<Self> {
-        let sim = Sim::new(&episode, scenario, noise_seed(seed))?;
-        let truth = sim.truth();
-        let prev_accel = truth.accel;
-        let st = EpisodeState {
-            seed,
-            last_action: [0.0; 2],
-            prev_accel,
-            jerk: 0.0,
-            steering_rate: 0.0,
-            done: false,
-            terms: RewardTerms::default(),
-            reason: None,
-        };
-        Ok(Self { cfg: *cfg, trajectories, params, sim, st, truth })
+    fn start(
+        cfg: &Config,
+        trajectories: Option<Arc<TrajectorySet>>,
+        episode: Config,
+        params: Vec<FollowerParams>,
+        drawn: Vec<EpisodeParams>,
+        scenario: Scenario,
+        seed: u64,
+    ) -> Result<Self> {
+        let first = scenario.follower_start;
+        let gap = cfg.platoon.gap.unwrap_or_else(|| cfg.spacing.desired_gap(first.vx));
+        let starts = if params.len() == 1 { vec![first] } else { line_up(&first, &params, gap) };
+        let sim = Sim::platoon(&episode, &params, &starts, scenario, noise_seed(seed))?;
+        let n = sim.len();
+        let mut truth = vec![Truth::default(); n];
+        sim.truths(&mut truth);
+        let pilots = (0..n).map(|i| Self::pilot(cfg, i)).collect::<Result<Vec<_>>>()?;
+        let followers = (0..n)
+            .map(|i| FollowerEpisode {
+                last_action: [0.0; 2],
+                prev_accel: truth[i].accel,
+                jerk: 0.0,
+                steering_rate: 0.0,
+                terms: RewardTerms::default(),
+                reason: None,
+                pilot: match &pilots[i] {
+                    Some(Pilot::Sliding(c)) => Some(c.state()),
+                    _ => None,
+                },
+            })
+            .collect();
+        let st = EpisodeState { seed, done: false, followers };
+        Ok(Self { cfg: cfg.clone(), trajectories, params: drawn, sim, st, truth, pilots, cmds: vec![Command::default(); n], plan: vec![Plan::default(); n] })
+    }
+
+    /// The controller of follower `i`, if no agent drives it: `platoon.controller` on the car it
+    /// believes it drives (its nominal car with `controller.model`'s overrides).
+    fn pilot(cfg: &Config, i: usize) -> Result<Option<Pilot>> {
+        if cfg.platoon.is_agent(i) {
+            return Ok(None);
+        }
+        let believed = cfg.controller.model.over(&FollowerParams::nominal(cfg, i).vehicle);
+        let dt = cfg.timing.control_dt();
+        Ok(Some(match cfg.platoon.controller {
+            Autopilot::Smc => Pilot::Sliding(Box::new(SlidingModeController::new(cfg.controller, cfg.spacing, believed, dt)?)),
+            Autopilot::Cacc => Pilot::Sliding(Box::new(SlidingModeController::new(cfg.controller, cfg.spacing, believed, dt)?.cacc())),
+            Autopilot::Idm => Pilot::Classical(Box::new(ClassicalController::new(Longitudinal::Idm(IdmParams::default()), &believed)?)),
+            Autopilot::Pd => Pilot::Classical(Box::new(ClassicalController::new(Longitudinal::HeadwayPd(HeadwayPdParams::default(), cfg.spacing), &believed)?)),
+        }))
     }
 
     /// Starts a new episode with `seed` (the random scenario and any randomised parameters are
@@ -213,12 +301,33 @@ impl Task {
         &self.cfg
     }
 
-    /// The episode's physical parameters (drawn by `randomize`, or as configured).
-    pub fn params(&self) -> &EpisodeParams {
-        &self.params
+    /// Number of followers (rows).
+    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
+    pub fn len(&self) -> usize {
+        self.sim.len()
     }
 
-    /// The pair.
+    /// The follower whose row the single-row accessors read: the agent's (the pair's follower, or
+    /// `platoon.agent_index`), else the first.
+    pub fn primary(&self) -> usize {
+        match self.cfg.platoon.agent_index {
+            Some(k) if k >= 1 => k as usize - 1,
+            _ => 0,
+        }
+    }
+
+    /// The primary follower's physical parameters this episode (drawn by `randomize`, or as
+    /// configured).
+    pub fn params(&self) -> &EpisodeParams {
+        &self.params[self.primary()]
+    }
+
+    /// Follower `i`'s physical parameters this episode.
+    pub fn row_params(&self, i: usize) -> &EpisodeParams {
+        &self.params[i]
+    }
+
+    /// The cars.
     pub fn sim(&self) -> &Sim {
         &self.sim
     }
@@ -228,101 +337,173 @@ impl Task {
         self.st.done
     }
 
-    /// Why the episode terminated, if it did.
+    /// Why the episode terminated, if it did (the first follower that failed).
     pub fn reason(&self) -> Option<TerminationReason> {
-        self.st.reason
+        self.st.followers.iter().find_map(|f| f.reason)
     }
 
-    /// The last step's reward terms.
+    /// Why follower `i` ended the episode, if it did.
+    pub fn row_reason(&self, i: usize) -> Option<TerminationReason> {
+        self.st.followers[i].reason
+    }
+
+    /// The primary follower's last reward terms.
     pub fn terms(&self) -> RewardTerms {
-        self.st.terms
+        self.st.followers[self.primary()].terms
     }
 
-    /// What a controller may read now.
+    /// Follower `i`'s last reward terms.
+    pub fn row_terms(&self, i: usize) -> RewardTerms {
+        self.st.followers[i].terms
+    }
+
+    /// What the primary follower's controller may read now.
     pub fn input(&self) -> ControllerInput {
-        self.sim.input()
+        self.sim.input_of(self.primary())
     }
 
-    /// One control step with a normalized action (clipped to `[-1, 1]`). A non-finite action
-    /// is rejected and leaves the state unchanged; so is a step after the episode ended.
+    /// One control step of the pair (or of a platoon's one agent) with a normalized action
+    /// (clipped to `[-1, 1]`). A non-finite action is rejected and leaves the state unchanged;
+    /// so is a step after the episode ended.
     pub fn step(&mut self, action: [f64; 2]) -> Result<StepOutcome> {
-        for (i, name) in ["torque", "steering"].into_iter().enumerate() {
-            if !action[i].is_finite() {
-                return Err(Error::NonFiniteAction { field: format!("action[{i}] ({name})"), value: action[i] });
+        let n = self.len();
+        if n == 1 {
+            return self.step_rows(&[action]);
+        }
+        let Some(k) = self.cfg.platoon.agent_index.filter(|&k| k >= 1) else {
+            return Err(Error::State(format!("a platoon of {n} followers driven by agents takes one action per follower (step_rows)")));
+        };
+        let mut rows = [[0.0; 2]; MAX_FOLLOWERS as usize];
+        rows[k as usize - 1] = action;
+        self.step_rows(&rows[..n])
+    }
+
+    /// One control step with one normalized action per follower (`actions[i]`, clipped to
+    /// `[-1, 1]`; ignored for the followers a controller drives). A non-finite action is
+    /// rejected and leaves the state unchanged; so is a step after the episode ended. Any
+    /// follower's failure ends the episode for all.
+    pub fn step_rows(&mut self, actions: &[[f64; 2]]) -> Result<StepOutcome> {
+        let n = self.len();
+        if actions.len() != n {
+            return Err(Error::Shape { field: "actions".into(), got: actions.len(), expected: n });
+        }
+        for (i, a) in actions.iter().enumerate() {
+            if !self.cfg.platoon.is_agent(i) {
+                continue;
+            }
+            for (j, name) in ["torque", "steering"].into_iter().enumerate() {
+                if !a[j].is_finite() {
+                    let field = if n == 1 { format!("action[{j}] ({name})") } else { format!("action[{i}, {j}] ({name})") };
+                    return Err(Error::NonFiniteAction { field, value: a[j] });
+                }
             }
         }
         if self.st.done {
             return Err(Error::State("the episode has ended; call reset() before step()".into()));
         }
-        let cfg = self.cfg;
-        let a = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
-        let prev_steering = self.sim.applied().steering;
-        self.sim.step(action_to_command(a, &cfg.vehicle))?;
-        let dt = cfg.timing.control_dt();
-        self.truth = self.sim.truth();
-        let truth = self.truth;
-        let steering = self.sim.applied().steering;
-        self.st.jerk = (truth.accel - self.st.prev_accel) / dt;
-        self.st.steering_rate = (steering - prev_steering) / dt;
-        self.st.prev_accel = truth.accel;
-        self.st.last_action = a;
-
-        let reason = self.check_termination(&truth);
-        let penalty = match reason {
-            None => 0.0,
-            Some(TerminationReason::Collision) => cfg.reward.collision_penalty,
-            Some(_) => cfg.reward.failure_penalty,
-        };
-        let inputs = RewardInputs {
-            spacing_error: truth.gap() - cfg.spacing.desired_gap(truth.follower.vx),
-            lateral_offset: truth.rel.dyr,
-            relative_heading: truth.rel.psi_r,
-            accel: truth.accel,
-            jerk: self.st.jerk,
-            steering_rate: self.st.steering_rate,
-        };
-        let mut terms = cfg.reward.evaluate(&inputs, dt, penalty);
-        if reason == Some(TerminationReason::NonFinite) {
-            // Nothing of a non-finite state may leak into the reward.
-            terms = RewardTerms { penalty: -penalty, ..Default::default() };
+        // Every command first: an error below leaves the state as it was.
+        #[allow(clippy::needless_range_loop)] // one follower's pieces across several vectors
+        for i in 0..n {
+            let nominal = self.nominal_vehicle(i);
+            let (a, pilot) = match (&self.pilots[i], self.st.followers[i].pilot) {
+                (Some(Pilot::Sliding(template)), Some(state)) => {
+                    let mut c = **template;
+                    c.set_state(state);
+                    let cmd = c.step(&self.sim.input_of(i));
+                    (command_to_action(cmd, &nominal), Some(c.state()))
+                }
+                (Some(Pilot::Classical(c)), _) => (command_to_action(c.step(&self.sim.input_of(i).meas), &nominal), None),
+                _ => ([actions[i][0].clamp(-1.0, 1.0), actions[i][1].clamp(-1.0, 1.0)], None),
+            };
+            self.cmds[i] = action_to_command(a, &nominal);
+            self.plan[i] = Plan { action: a, pilot, steering: self.sim.applied_by(i).steering };
         }
-        let terminated = reason.is_some();
-        let truncated = !terminated && self.sim.finished();
-        self.st.terms = terms;
-        self.st.reason = reason;
-        self.st.done = terminated || truncated;
-        Ok(StepOutcome { reward: terms.total(), terminated, truncated, reason, terms })
-    }
-
-    fn check_termination(&self, truth: &Truth) -> Option<TerminationReason> {
-        termination(&self.cfg, self.sim.scenario().edges, truth, self.sim.is_finite())
-    }
-
-    /// Writes the observation (scaled, clipped, never NaN) into `out[..mode.len()]`.
-    pub fn observe(&self, out: &mut [f32]) {
+        self.sim.step_all(&self.cmds)?;
         let cfg = &self.cfg;
-        let mode = cfg.observation;
+        let dt = cfg.timing.control_dt();
+        self.sim.truths(&mut self.truth);
+        let edges = self.sim.scenario().edges;
+        let finite = self.sim.is_finite();
+        let mut terminated = false;
+        for (i, (f, truth)) in self.st.followers.iter_mut().zip(&self.truth).enumerate() {
+            let plan = self.plan[i];
+            let steering = self.sim.applied_by(i).steering;
+            f.jerk = (truth.accel - f.prev_accel) / dt;
+            f.steering_rate = (steering - plan.steering) / dt;
+            f.prev_accel = truth.accel;
+            f.last_action = plan.action;
+            if plan.pilot.is_some() {
+                f.pilot = plan.pilot;
+            }
+            f.reason = termination(cfg, edges, truth, finite);
+            terminated |= f.reason.is_some();
+            let penalty = match f.reason {
+                None => 0.0,
+                Some(TerminationReason::Collision) => cfg.reward.collision_penalty,
+                Some(_) => cfg.reward.failure_penalty,
+            };
+            let inputs = RewardInputs {
+                spacing_error: truth.gap() - cfg.spacing.desired_gap(truth.follower.vx),
+                lateral_offset: truth.rel.dyr,
+                relative_heading: truth.rel.psi_r,
+                accel: truth.accel,
+                jerk: f.jerk,
+                steering_rate: f.steering_rate,
+            };
+            f.terms = cfg.reward.evaluate(&inputs, dt, penalty);
+            if f.reason == Some(TerminationReason::NonFinite) {
+                // Nothing of a non-finite state may leak into the reward.
+                f.terms = RewardTerms { penalty: -penalty, ..Default::default() };
+            }
+        }
+        if cfg.platoon.string_weight > 0.0 && finite {
+            self.add_string_terms(dt);
+        }
+        let truncated = !terminated && self.sim.finished();
+        self.st.done = terminated || truncated;
+        let p = &self.st.followers[self.primary()];
+        let reason = if terminated { self.reason() } else { None };
+        Ok(StepOutcome { reward: p.terms.total(), terminated, truncated, reason, terms: p.terms })
+    }
+
+    /// Follower `i`'s nominal car (the actions' scale).
+    fn nominal_vehicle(&self, i: usize) -> VehicleParams {
+        self.cfg.platoon.vehicles.get(i).map_or(self.cfg.vehicle, |o| o.over(&self.cfg.vehicle))
+    }
+
+    /// The string term of each follower's reward: `-dt w` times the mean capped spacing cost of
+    /// the followers behind it (or of all, with `string_scope = "all"`).
+    fn add_string_terms(&mut self, dt: f64) {
+        let (w, r) = (self.cfg.platoon.string_weight, &self.cfg.reward);
+        let n = self.len();
+        let cost = |t: &Truth| (((t.gap() - self.cfg.spacing.desired_gap(t.follower.vx)) / r.spacing_scale).powi(2)).min(1.0);
+        let all: f64 = self.truth.iter().map(cost).sum();
+        let mut behind = all;
+        for i in 0..n {
+            behind -= cost(&self.truth[i]);
+            let mean = match self.cfg.platoon.string_scope {
+                StringScope::All => all / n as f64,
+                StringScope::Behind if i + 1 < n => behind / (n - i - 1) as f64,
+                StringScope::Behind => 0.0,
+            };
+            self.st.followers[i].terms.string = -dt * w * mean;
+        }
+    }
+
+    fn observation_values(&self, i: usize, mode: ObservationMode) -> [f64; OBS_MAX] {
+        let cfg = &self.cfg;
         let mut v = [0.0f64; OBS_MAX];
         let n = COMMON_LEN;
+        let truth = &self.truth[i];
         let (m, e) = match mode {
-            ObservationMode::Full => (truth_measurement(&self.truth), Estimates::default()),
-            _ => (self.sim.input().meas, self.sim.estimates()),
+            ObservationMode::Full => (truth_measurement(truth), Estimates::default()),
+            _ => (self.sim.input_of(i).meas, self.sim.estimates_of(i)),
         };
+        let last = self.st.followers[i].last_action;
         let gap = -m.dxr;
-        v[..n].copy_from_slice(&[
-            gap,
-            gap - cfg.spacing.desired_gap(m.vxs),
-            m.dyr,
-            m.psi_r,
-            m.vxl,
-            m.vxs,
-            m.vys,
-            m.rs,
-            self.st.last_action[0],
-            self.st.last_action[1],
-        ]);
+        v[..n].copy_from_slice(&[gap, gap - cfg.spacing.desired_gap(m.vxs), m.dyr, m.psi_r, m.vxl, m.vxs, m.vys, m.rs, last[0], last[1]]);
         let flag = |b: bool| if b { 1.0 } else { 0.0 };
-        let t = &self.truth;
+        let t = truth;
         let extra: &[f64] = match mode {
             ObservationMode::Estimated => &[
                 -e.dxr_dot,
@@ -337,12 +518,36 @@ impl Task {
             ObservationMode::Measured => &[],
         };
         v[n..n + extra.len()].copy_from_slice(extra);
-        scale_into(mode, &v, out);
+        v
     }
 
-    /// The diagnostics of [`INFO_FIELDS`], in order.
+    /// Writes the primary follower's observation (scaled, clipped, never NaN) into
+    /// `out[..mode.len()]`.
+    pub fn observe(&self, out: &mut [f32]) {
+        self.observe_row(self.primary(), out);
+    }
+
+    /// Writes follower `i`'s observation into `out[..mode.len()]`.
+    pub fn observe_row(&self, i: usize, out: &mut [f32]) {
+        let mode = self.cfg.observation;
+        scale_into(mode, &self.observation_values(i, mode), out);
+    }
+
+    /// Writes follower `i`'s privileged (`"full"`) observation into `out[..16]`, whatever the
+    /// configured mode: a centralised critic's view.
+    pub fn observe_full(&self, i: usize, out: &mut [f32]) {
+        scale_into(ObservationMode::Full, &self.observation_values(i, ObservationMode::Full), out);
+    }
+
+    /// The primary follower's diagnostics of [`INFO_FIELDS`], in order.
     pub fn info_values(&self) -> [f64; INFO_LEN] {
-        info_row(&self.cfg, &self.truth, &self.sim.estimates(), self.sim.applied(), self.st.jerk, self.st.steering_rate, self.st.reason)
+        self.info_row(self.primary())
+    }
+
+    /// Follower `i`'s diagnostics of [`INFO_FIELDS`], in order.
+    pub fn info_row(&self, i: usize) -> [f64; INFO_LEN] {
+        let f = &self.st.followers[i];
+        info_row(&self.cfg, &self.truth[i], &self.sim.estimates_of(i), self.sim.applied_by(i), f.jerk, f.steering_rate, f.reason)
     }
 
     /// The recorded follower of the episode's trajectory (a human driver in highD or NGSIM, the
@@ -362,7 +567,7 @@ impl Task {
         let mut replay = Replay { rows: Vec::with_capacity(steps + 1), rewards: Vec::with_capacity(steps), reason: None };
         let mut prev_accel = None;
         for k in 0..=steps {
-            let truth = recorded_truth(r, k as f64 * dt, &self.sim.config().vehicle)?;
+            let truth = recorded_truth(r, k as f64 * dt, self.sim.vehicle(0))?;
             let jerk = prev_accel.map_or(0.0, |a| (truth.accel - a) / dt);
             prev_accel = Some(truth.accel);
             if k > 0 {
@@ -399,7 +604,7 @@ impl Task {
 
     /// A copy of the full state, to branch rollouts.
     pub fn state(&self) -> TaskState {
-        TaskState { sim: self.sim.state().clone(), episode: self.st }
+        TaskState { sim: self.sim.state().clone(), episode: self.st.clone() }
     }
 
     /// Restores a state taken from a task with the same configuration.
@@ -408,18 +613,26 @@ impl Task {
             let set = self.trajectories.as_ref().ok_or_else(|| Error::State("the state replays a recorded leader, but this env has no trajectories".into()))?;
             r.attach(set)?;
         }
-        let (episode, params) = episode_config(&self.cfg, st.episode.seed);
-        if episode == *self.sim.config() {
+        let n = self.len();
+        if st.episode.followers.len() != n || st.sim.followers.len() != n {
+            return Err(Error::State(format!("the state is of {} followers, this env has {n}", st.episode.followers.len())));
+        }
+        if st.episode.followers.iter().zip(&self.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_)))) {
+            return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index or controller)".into()));
+        }
+        let (episode, params, drawn) = episode_config(&self.cfg, st.episode.seed);
+        if episode == *self.sim.config() && (0..n).all(|i| params[i].vehicle == *self.sim.vehicle(i)) {
             self.sim.set_state(st.sim)?;
         } else {
             // Another episode's draw of the randomised parameters; nothing changes on an error.
-            let mut sim = Sim::new(&episode, st.sim.scenario.clone(), 0)?;
+            let starts: Vec<VehicleState> = st.sim.followers.iter().map(|f| f.vehicle).collect();
+            let mut sim = Sim::platoon(&episode, &params, &starts, st.sim.scenario.clone(), 0)?;
             sim.set_state(st.sim)?;
             self.sim = sim;
         }
-        self.params = params;
+        self.params = drawn;
         self.st = st.episode;
-        self.truth = self.sim.truth();
+        self.sim.truths(&mut self.truth);
         Ok(())
     }
 }
@@ -513,7 +726,7 @@ fn recorded_truth(r: &RecordedLeader, tau: f64, v: &VehicleParams) -> Option<Tru
     let k = r.kinematics(tau);
     let follower = VehicleState { x: f.x, y: f.y, psi: f.psi, vx: f.v, vy: f.v_lat, r: f.r };
     let rel = geometry(&follower.pose(), &Pose { x: leader.x, y: leader.y, psi: heading.psi, sin: heading.sin, cos: heading.cos }, v);
-    let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.v, vys: f.v_lat, rs: f.r };
+    let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.v, vys: f.v_lat, rs: f.r, vyl: 0.0 };
     let (sin, cos) = f.psi.sin_cos();
     let road = r.road((f.x + v.lf * cos, f.y + v.lf * sin), tau);
     Some(Truth {

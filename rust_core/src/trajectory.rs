@@ -700,7 +700,7 @@ impl RecordedLeader {
         let (st, _) = self.track().leader_at(self.t0 + tau, 0);
         let (sin_psi, cos_psi) = st.psi.sin_cos();
         let road = if self.track().lanes.is_some() { 0.0 } else { st.psi };
-        LeaderKinematics { v: st.v, accel: st.accel, psi: st.psi, sin_psi, cos_psi, yaw_rate: st.r, yaw_accel: st.r_dot, psi_lane: st.psi - road }
+        LeaderKinematics { v: st.v, accel: st.accel, psi: st.psi, sin_psi, cos_psi, yaw_rate: st.r, yaw_accel: st.r_dot, psi_lane: st.psi - road, lateral_speed: 0.0 }
     }
 
     /// The follower's front point `front` across the road, `tau` seconds into the episode.

@@ -67,7 +67,7 @@ proptest! {
         let d1 = |g: fn(&Relative) -> f64| (g(&m2) - 8.0 * g(&m1) + 8.0 * g(&p1) - g(&p2)) / (12.0 * h);
         let d2 = |g: fn(&Relative) -> f64| (-g(&m2) + 16.0 * g(&m1) - 30.0 * g(&z) + 16.0 * g(&p1) - g(&p2)) / (12.0 * h * h);
 
-        let motion = PairMotion { vxl: l0[3], rl: l0[4], vxl_dot: a, rl_dot: rdot, vxs: f.vx, vys: f.vy, rs: f.r };
+        let motion = PairMotion { vxl: l0[3], rl: l0[4], vxl_dot: a, rl_dot: rdot, vxs: f.vx, vys: f.vy, rs: f.r, vyl: 0.0 };
         let r = rates(&z, &motion, &p);
         // eq. (5) and psi_r' = rl - rs
         prop_assert!((r.dxr - d1(|x| x.dxr)).abs() < 1e-7, "dxr': eq5 {} vs fd {}", r.dxr, d1(|x| x.dxr));
@@ -92,7 +92,7 @@ fn the_printed_a1_sign_is_caught() {
     // acceleration the two differ by 2 dxr rl', which the geometry test above would see.
     let p = VehicleParams::default();
     let z = Relative { dxr: -30.0, dyr: 0.5, psi_r: 0.02 };
-    let m = PairMotion { vxl: 15.0, rl: 0.05, vxl_dot: 0.0, rl_dot: 0.2, vxs: 15.0, vys: 0.1, rs: 0.04 };
+    let m = PairMotion { vxl: 15.0, rl: 0.05, vxl_dot: 0.0, rl_dot: 0.2, vxs: 15.0, vys: 0.1, rs: 0.04, vyl: 0.0 };
     let c = Canonical::at(m.vxs, m.vys, m.rs, &p);
     let r = rates(&z, &m, &p);
     let so = second_order(&z, &r, &m, &c, &p);

@@ -107,7 +107,7 @@ fn the_follower_starts_where_the_recorded_one_drove_or_behind_at_the_gap() {
     let sc = trajectory::scenario(&set, 3, &c).unwrap();
     // The recorded follower's centre (0, 0.4) at t = 0, its model CG 0.3 m ahead.
     assert!((sc.follower_start.x - 0.3).abs() < 1e-6 && (sc.follower_start.y - 0.4).abs() < 1e-9, "{:?}", sc.follower_start);
-    let mut at_gap = c;
+    let mut at_gap = c.clone();
     at_gap.trajectory.gap = Some(25.0);
     let task = Task::with_trajectories(&at_gap, Some(Arc::new(set)), 3).unwrap();
     assert!((task.sim().truth().gap() - 25.0).abs() < 1e-9);
@@ -127,7 +127,7 @@ fn batch_and_snapshots_replay_recorded_leaders_bit_for_bit() {
     let windows: Vec<_> = singles.iter().map(|t| set.draw(t.state().episode.seed, &c.trajectory)).collect();
     assert!(windows.iter().any(|w| w.0 != windows[0].0), "episodes draw different trajectories: {windows:?}");
     for threads in [1, 2] {
-        let mut batch = Batch::with_trajectories(&vec![c; 4], &seeds, threads, Some(set.clone())).unwrap();
+        let mut batch = Batch::with_trajectories(&vec![c.clone(); 4], &seeds, threads, Some(set.clone())).unwrap();
         let mut buf = BatchBuffers::for_batch(&batch);
         let mut fresh: Vec<Task> = seeds.iter().map(|&s| Task::with_trajectories(&c, Some(set.clone()), s).unwrap()).collect();
         for _ in 0..300 {

@@ -168,6 +168,64 @@ impl CoreEnv {
         Ok((self.observation(py), out.reward, out.terminated, out.truncated, info_dict(py, &self.task)?))
     }
 
+    /// Number of followers (rows).
+    #[getter]
+    fn rows(&self) -> usize {
+        self.task.len()
+    }
+
+    /// The row the single-row methods read (the pair's follower, or the platoon's agent).
+    #[getter]
+    fn primary(&self) -> usize {
+        self.task.primary()
+    }
+
+    /// One control step with one action per follower (`(rows, 2)` float64; rows that a
+    /// controller drives are ignored); returns `(observations, rewards, terminated, truncated,
+    /// info_rows, reward_terms)`, a row per follower.
+    #[allow(clippy::type_complexity)]
+    fn step_rows<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f64>>, bool, bool, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let a = contiguous(&actions, "actions")?;
+        if actions.shape()[1] != 2 {
+            return Err(errors::to_py(Error::Shape { field: "actions columns".into(), got: actions.shape()[1], expected: 2 }));
+        }
+        let (pairs, _) = a.as_chunks::<2>();
+        let out = self.task.step_rows(pairs).py()?;
+        let (obs, info, terms) = self.rows_now(py)?;
+        let rewards: Vec<f64> = (0..self.task.len()).map(|i| self.task.row_terms(i).total()).collect();
+        Ok((obs, PyArray1::from_vec(py, rewards), out.terminated, out.truncated, info, terms))
+    }
+
+    /// Every follower's observation, diagnostics and reward terms now, a row each.
+    #[allow(clippy::type_complexity)]
+    fn rows_now<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let (n, d) = (self.task.len(), self.task.config().observation.len());
+        let mut obs = vec![0f32; n * d];
+        let mut info = Vec::with_capacity(n * INFO_LEN);
+        let mut terms = Vec::with_capacity(n * TERMS_LEN);
+        for i in 0..n {
+            self.task.observe_row(i, &mut obs[i * d..(i + 1) * d]);
+            info.extend(self.task.info_row(i));
+            terms.extend(self.task.row_terms(i).values());
+        }
+        Ok((PyArray1::from_vec(py, obs).reshape([n, d])?, PyArray1::from_vec(py, info).reshape([n, INFO_LEN])?, PyArray1::from_vec(py, terms).reshape([n, TERMS_LEN])?))
+    }
+
+    /// Every follower's privileged (`"full"`) observation, `(rows, 16)`: a centralised
+    /// critic's state.
+    fn full_observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (n, d) = (self.task.len(), ObservationMode::Full.len());
+        let mut out = vec![0f32; n * d];
+        for i in 0..n {
+            self.task.observe_full(i, &mut out[i * d..(i + 1) * d]);
+        }
+        PyArray1::from_vec(py, out).reshape([n, d])
+    }
+
     /// The current observation.
     fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
         let mut obs = [0f32; OBS_MAX];
@@ -312,7 +370,7 @@ struct CoreBatch {
 impl CoreBatch {
     /// Runs `f` on the batch with the GIL released, writing into fresh numpy outputs.
     fn run<'py>(&mut self, py: Python<'py>, f: impl FnOnce(&mut Batch, BatchOut<'_>) -> crate::Result<()> + Send) -> PyResult<BatchResult<'py>> {
-        let out = Outputs::new(py, self.batch.len(), self.batch.obs_len());
+        let out = Outputs::new(py, self.batch.len() * self.batch.rows(), self.batch.obs_len());
         {
             // SAFETY: fresh arrays, not yet visible to Python.
             let o = unsafe { out.out() };
@@ -355,6 +413,12 @@ impl CoreBatch {
         self.batch.len()
     }
 
+    /// Rows (followers) of every env: the outputs have `num_envs * rows` rows, env by env.
+    #[getter]
+    fn rows(&self) -> usize {
+        self.batch.rows()
+    }
+
     /// Observation length.
     #[getter]
     fn obs_len(&self) -> usize {
@@ -367,7 +431,7 @@ impl CoreBatch {
     }
 
     /// Steps every env, except those flagged in `reset`, which restart with their `seeds` entry
-    /// instead (next-step autoreset). `actions` is `(n, 2)` float64, C-contiguous.
+    /// instead (next-step autoreset). `actions` is `(n * rows, 2)` float64, C-contiguous.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -577,6 +641,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SURFACES", PyList::new(py, crate::tire::Surface::NAMES)?)?;
     m.add("TIRE_MODELS", PyList::new(py, crate::tire::TireModel::ALL)?)?;
     m.add("FRONT_OVERHANG", crate::vehicle::FRONT_OVERHANG)?;
+    m.add("MAX_FOLLOWERS", crate::platoon::MAX_FOLLOWERS)?;
+    m.add("AUTOPILOTS", PyList::new(py, crate::platoon::Autopilot::ALL)?)?;
     m.add("REAR_OVERHANG", crate::vehicle::REAR_OVERHANG)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
     m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
