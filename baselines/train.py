@@ -151,11 +151,13 @@ def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | Non
     return ALGOS[s["algo"]]("MlpPolicy", env, seed=seed, verbose=0, tensorboard_log=tensorboard, device="cpu", **hp)
 
 
-def reference_return(env_id: str, episodes: int) -> float:
-    """The sliding-mode reference's mean return on the evaluation episodes (at its own, default
-    rates: returns are per second of driving, so they compare)."""
+def reference_return(env_id: str, env_kwargs: dict[str, Any], episodes: int) -> float:
+    """The sliding-mode reference's mean return on the evaluation episodes: the same world
+    (the env kwargs' sections, randomisation included), at its own default rate and
+    observation (returns are per second of driving, so they compare)."""
     scenario = gym.spec(env_id).kwargs["scenario"]
-    return evaluate.run("smc", scenario, [EVAL_SEED + i for i in range(episodes)])["return"]
+    world = {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")}
+    return evaluate.run("smc", scenario, [EVAL_SEED + i for i in range(episodes)], world)["return"]
 
 
 def learning_curve(out: Path, reference: float | None = None) -> None:
@@ -220,7 +222,7 @@ def train(
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks), progress_bar=progress)
     elapsed = time.time() - t0
     model.save(out / "model.zip")
-    reference = reference_return(s["env"], min(eval_episodes, 8))
+    reference = reference_return(s["env"], s["env_kwargs"], min(eval_episodes, 8))
     meta = {
         "algo": s["algo"],
         "env_id": s["env"],

@@ -144,8 +144,9 @@ CONDITIONS: dict[str, Condition] = {
 
 #: Domain randomisation over ranges that span the suite's conditions, for training
 #: (``baselines/train.py --domain-randomization``): friction tires on any of the four surfaces,
-#: the noisy sensors' rates with their noise scaled by 0 to 1.5, perception delays up to
-#: 120 ms, torque and steering lags, and the car's mass, yaw inertia and tires.
+#: the noisy sensors' rates with their noise scaled by 0 to 1.5 (and in a quarter of the
+#: episodes the paper's ideal sensors), perception delays up to 120 ms, torque and steering
+#: lags, dead time and steering rate limits, and the car's mass, yaw inertia and tires.
 DOMAIN_RANDOMIZATION: dict[str, Any] = {
     "vehicle": {"tire_model": "pacejka"},
     "sensors": NOISY_SENSORS,
@@ -159,6 +160,9 @@ DOMAIN_RANDOMIZATION: dict[str, Any] = {
         "sensor_delay": [0.0, 0.12],
         "torque_lag": [0.0, 0.4],
         "steering_lag": [0.0, 0.15],
+        "dead_time": [0.0, 0.08],
+        "steering_rate_max": [0.4, 3.0],
+        "ideal_sensors": 0.25,
     },
 }
 

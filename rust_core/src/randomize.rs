@@ -88,6 +88,14 @@ pub struct RandomizeParams {
     pub torque_lag: Option<(f64, f64)>,
     /// Steering lag time constant [s].
     pub steering_lag: Option<(f64, f64)>,
+    /// Actuators' dead time [s].
+    pub dead_time: Option<(f64, f64)>,
+    /// Steering rate limit [rad/s].
+    pub steering_rate_max: Option<(f64, f64)>,
+    /// Probability that an episode has the paper's ideal sensors (noise-free, undelayed, at
+    /// every physics step) instead of the configured ones, so that a policy trained on
+    /// degraded sensors also meets perfect ones.
+    pub ideal_sensors: Option<f64>,
 }
 
 /// The sensor channels aimed at the leader, which `sensor_delay` sets.
@@ -201,7 +209,13 @@ impl RandomizeParams {
         check_range(p, "sensor_noise_scale", self.sensor_noise_scale, Interval::closed(0.0, 10.0))?;
         check_range(p, "sensor_delay", self.sensor_delay, Interval::closed(0.0, MAX_DELAY))?;
         check_range(p, "torque_lag", self.torque_lag, LAG_RANGE)?;
-        check_range(p, "steering_lag", self.steering_lag, LAG_RANGE)
+        check_range(p, "steering_lag", self.steering_lag, LAG_RANGE)?;
+        check_range(p, "dead_time", self.dead_time, Interval::closed(0.0, MAX_DELAY))?;
+        check_range(p, "steering_rate_max", self.steering_rate_max, Interval::open_closed(0.0, 100.0))?;
+        if let Some(q) = self.ideal_sensors {
+            check(p, "ideal_sensors", q, Interval::closed(0.0, 1.0))?;
+        }
+        Ok(())
     }
 
     /// The configuration of the worst case for RK4's stability (stiffest tires, lightest car),
@@ -257,6 +271,15 @@ impl RandomizeParams {
         c.sensors = SensorParams::from_channels(channels);
         c.actuators.torque_lag = draw(self.torque_lag).unwrap_or(c.actuators.torque_lag);
         c.actuators.steering_lag = draw(self.steering_lag).unwrap_or(c.actuators.steering_lag);
+        c.actuators.dead_time = draw(self.dead_time).unwrap_or(c.actuators.dead_time);
+        if let Some(r) = draw(self.steering_rate_max) {
+            c.actuators.steering_rate_max = Some(r);
+        }
+        let ideal = draw(Some((0.0, 1.0))).unwrap_or(1.0) < self.ideal_sensors.unwrap_or(0.0);
+        if ideal {
+            c.sensors = SensorParams::default();
+        }
+        let scale = if ideal { Some(0.0) } else { scale };
         let params = EpisodeParams::of(&c, scale.unwrap_or(1.0));
         (c, params)
     }
