@@ -1,6 +1,8 @@
 //! Control-step throughput at the default rates (control 100 Hz, physics 1 kHz: 10 RK4
 //! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024;
-//! and one pair under each robustness option, whose cost the default path must not pay.
+//! and one pair under each robustness option, whose cost the default path must not pay; and
+//! platoons of 8 followers, alone and 128 of them (1024 vehicles, as the pair batch of 1024),
+//! counted in vehicle-steps.
 //!
 //! cargo bench -p carfollow-core --bench step
 
@@ -88,5 +90,48 @@ fn batch(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, single, batch);
+/// `followers` followers behind `Random-v0`'s leader, every one an agent.
+fn platoon_cfg(followers: u32) -> Config {
+    let mut c = cfg();
+    c.platoon.followers = followers;
+    c
+}
+
+fn platoon(c: &mut Criterion) {
+    const FOLLOWERS: usize = 8;
+    let mut g = c.benchmark_group("platoon");
+    g.throughput(Throughput::Elements(FOLLOWERS as u64));
+    let mut task = Task::new(&platoon_cfg(FOLLOWERS as u32), 1).unwrap();
+    let actions = [ACTION; FOLLOWERS];
+    g.bench_function("task_step_rows_8", |b| {
+        b.iter(|| {
+            if task.done() {
+                let seed = task.state().episode.seed + 1;
+                task.reset(seed).unwrap();
+            }
+            black_box(task.step_rows(black_box(&actions)).unwrap());
+        })
+    });
+    let n = 128usize;
+    let seeds: Vec<u64> = (0..n as u64).collect();
+    let mut b = Batch::uniform(&platoon_cfg(FOLLOWERS as u32), &seeds, 0).unwrap();
+    let mut buf = BatchBuffers::for_batch(&b);
+    let actions: Vec<f64> = ACTION.iter().copied().cycle().take(2 * n * FOLLOWERS).collect();
+    let mut reset = vec![false; n];
+    let mut reset_seeds = seeds.clone();
+    g.throughput(Throughput::Elements((n * FOLLOWERS) as u64));
+    g.bench_function("batch_step_128x8", |bench| {
+        bench.iter(|| {
+            b.step_or_reset(black_box(&actions), &reset, &reset_seeds, buf.out()).unwrap();
+            for (i, r) in reset.iter_mut().enumerate() {
+                // A platoon's rows end together: its first row says.
+                *r = buf.terminated[i * FOLLOWERS] || buf.truncated[i * FOLLOWERS];
+                reset_seeds[i] += *r as u64 * n as u64;
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, single, batch, platoon);
 criterion_main!(benches);

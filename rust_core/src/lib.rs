@@ -19,7 +19,8 @@
 //! - [`sim`]: one pair, RK4 in the global frame; [`task`]: the RL task on top of it, with its
 //!   [`observation`]s, reward and [`termination`];
 //! - [`platoon`]: a leader and a string of followers, the pair's pieces pointed at the car in
-//!   front ([`v2v`] for the CACC variant); the pair is a platoon of one;
+//!   front ([`v2v`] for the CACC variant, [`trail`] for the autopilots' steering along the
+//!   path of the car in front); the pair is a platoon of one;
 //! - [`batch`]: many pairs or platoons in parallel.
 //!
 //! Pure Rust on nalgebra; the Python bindings live behind the `python` feature.
@@ -50,6 +51,7 @@ pub mod spacing;
 pub mod task;
 pub mod termination;
 pub mod tire;
+pub mod trail;
 pub mod trajectory;
 pub mod v2v;
 pub mod vehicle;

@@ -38,6 +38,18 @@ impl Autopilot {
     pub const ALL: [&'static str; 4] = ["smc", "cacc", "idm", "pd"];
 }
 
+/// How the followers that no agent drives steer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AutopilotSteering {
+    /// Along the car in front's path ([`crate::trail`]): laterally string stable.
+    #[default]
+    Trail,
+    /// By the controller's own law, at the car in front (the paper's for `smc` and `cacc`, pure
+    /// pursuit for `idm` and `pd`): laterally string unstable, kept to show it.
+    Predecessor,
+}
+
 /// Which followers' spacing errors the string term of a follower's reward weighs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -60,6 +72,8 @@ pub struct PlatoonParams {
     pub agent_index: Option<u32>,
     /// The controller of the followers that no agent drives.
     pub controller: Autopilot,
+    /// How they steer.
+    pub steering: AutopilotSteering,
     /// Initial gap between successive followers, front axle to rear axle [m]; `None`: the
     /// desired gap at the first follower's speed.
     pub gap: Option<f64>,
@@ -75,7 +89,7 @@ pub struct PlatoonParams {
 
 impl Default for PlatoonParams {
     fn default() -> Self {
-        Self { followers: 1, agent_index: None, controller: Autopilot::Smc, gap: None, string_weight: 0.0, string_scope: StringScope::Behind, vehicles: Vec::new() }
+        Self { followers: 1, agent_index: None, controller: Autopilot::Smc, steering: AutopilotSteering::Trail, gap: None, string_weight: 0.0, string_scope: StringScope::Behind, vehicles: Vec::new() }
     }
 }
 
@@ -136,15 +150,20 @@ impl FollowerParams {
     }
 }
 
-/// Followers after the first, in line behind it (`first`, of geometry `params[0]`) on its heading
-/// and at its speed, `gap` metres apart (front axle to rear axle).
-pub fn line_up(first: &VehicleState, params: &[FollowerParams], gap: f64) -> Vec<VehicleState> {
+/// Followers after the first, in line behind it (`first`, of geometry `params[0]`) along the
+/// road (heading `road`), on the road's heading, their front axles where the first's is across
+/// the road, at its speed, `gap` metres apart (rear axle to front axle, along the road).
+pub fn line_up(first: &VehicleState, params: &[FollowerParams], gap: f64, road: f64) -> Vec<VehicleState> {
     let mut out = vec![*first];
-    let (sin, cos) = first.psi.sin_cos();
+    let (sin, cos) = road.sin_cos();
     for w in params.windows(2) {
         let prev = out[out.len() - 1];
-        let back = w[0].vehicle.lr + gap + w[1].vehicle.lf;
-        out.push(VehicleState { x: prev.x - back * cos, y: prev.y - back * sin, ..prev });
+        let (ps, pc) = prev.psi.sin_cos();
+        // The car in front's front axle, then back along the road by its wheelbase, the gap
+        // and this car's front overhang of the CG: front axles in one place across the road.
+        let (fx, fy) = (prev.x + w[0].vehicle.lf * pc, prev.y + w[0].vehicle.lf * ps);
+        let back = w[0].vehicle.lf + w[0].vehicle.lr + gap + w[1].vehicle.lf;
+        out.push(VehicleState { x: fx - back * cos, y: fy - back * sin, psi: road, r: 0.0, vy: 0.0, ..prev });
     }
     out
 }

@@ -332,7 +332,11 @@ impl Sim {
     pub fn truths(&self, out: &mut [Truth]) {
         let k0 = self.kinematics();
         let time = self.time();
-        for i in 0..out.len().min(self.len()) {
+        // Scripted roads behind the first follower: the station of the car in front's front
+        // axle along the leader's path, and that front axle.
+        let (mut station, mut front) = (0.0, (0.0, 0.0));
+        let n = self.len();
+        for i in 0..out.len().min(n) {
             let f = self.st.followers[i].vehicle;
             let p = &self.units[i].model.params;
             let (l, k, lr) = if i == 0 {
@@ -350,13 +354,34 @@ impl Sim {
             let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r, vyl: k.lateral_speed };
             let d = self.derivative_of(i);
             let (road_lateral, road_lateral_leader, road_heading) = match &self.st.scenario.leader {
-                LeaderModel::Scripted(_) if i == 0 => {
+                // The pair: across the road, the follower sits where the leader does plus `dyr`
+                // (to the angles' first order: off by `gap psi_lane` while the leader changes
+                // lanes; kept, as the pair's numbers are the paper's).
+                LeaderModel::Scripted(_) if n == 1 => {
                     let lateral = self.st.scenario.leader_lateral + l.lane_offset + rel.dyr;
                     (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
                 }
-                // Across the road, a follower sits where its predecessor's front does, plus its
-                // own offset (to the angles' first order, as the pair's).
-                LeaderModel::Scripted(_) => (out[i - 1].road_lateral + rel.dyr, out[i - 1].road_lateral, out[i - 1].road_heading),
+                // A string, along the road: each front axle's offset across the road from the car
+                // in front's (the leader's CG for the first) at the road's heading at their
+                // midpoint's station, exact on straight roads whatever the cars' headings (and
+                // to the chord's second order on curves); the stations step back by each car's
+                // `dxr`.
+                LeaderModel::Scripted(path) => {
+                    let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = path.heading.at(s); h.psi - h.psi_lane };
+                    let (behind, ahead, ahead_lateral) = if i == 0 {
+                        station = l.s;
+                        (l.s - self.cfg.vehicle.lr + rel.dxr, (l.x, l.y), self.st.scenario.leader_lateral + l.lane_offset)
+                    } else {
+                        let q = &self.units[i - 1].model.params;
+                        (station - (q.lf + q.lr) + rel.dxr, front, out[i - 1].road_lateral)
+                    };
+                    let (sin, cos) = road(0.5 * (behind + station)).sin_cos();
+                    let me = f.front_axle(p.lf);
+                    let lateral = ahead_lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos;
+                    station = behind;
+                    front = me;
+                    (lateral, ahead_lateral, road(behind))
+                }
                 LeaderModel::Recorded(r) => {
                     let (sin, cos) = f.psi.sin_cos();
                     let pos = r.road((f.x + p.lf * cos, f.y + p.lf * sin), time);

@@ -19,7 +19,8 @@ use crate::pose::Pose;
 use crate::relative::{PairMotion, geometry, rates};
 use crate::trajectory::{self, RecordedLeader, TrajectorySet};
 use crate::sensors::Measurement;
-use crate::platoon::{Autopilot, FollowerParams, MAX_FOLLOWERS, StringScope, line_up};
+use crate::platoon::{Autopilot, AutopilotSteering, FollowerParams, MAX_FOLLOWERS, StringScope, line_up};
+use crate::trail::Trail;
 use crate::sim::{Sim, SimState, Truth};
 use crate::termination::TerminationReason;
 use crate::vehicle::{Command, VehicleParams, VehicleState};
@@ -131,6 +132,10 @@ pub struct EpisodeState {
     pub done: bool,
     /// Each follower's.
     pub followers: Vec<FollowerEpisode>,
+    /// The path of the car in front of each follower an autopilot steers along it (empty
+    /// without such autopilots).
+    #[serde(default)]
+    pub trails: Vec<Option<Trail>>,
 }
 
 /// The complete, restorable state of a [`Task`].
@@ -249,7 +254,14 @@ impl Task {
     ) -> Result<Self> {
         let first = scenario.follower_start;
         let gap = cfg.platoon.gap.unwrap_or_else(|| cfg.spacing.desired_gap(first.vx));
-        let starts = if params.len() == 1 { vec![first] } else { line_up(&first, &params, gap) };
+        let starts = if params.len() == 1 {
+            vec![first]
+        } else {
+            // Along the road at the first follower (on its own heading, which the scenario may
+            // draw off the road's, the string would fan out across the lanes).
+            let road = Sim::platoon(&episode, &params[..1], &[first], scenario.clone(), 0)?.truth().road_heading;
+            line_up(&first, &params, gap, road)
+        };
         let sim = Sim::platoon(&episode, &params, &starts, scenario, noise_seed(seed))?;
         let n = sim.len();
         let mut truth = vec![Truth::default(); n];
@@ -269,7 +281,12 @@ impl Task {
                 },
             })
             .collect();
-        let st = EpisodeState { seed, done: false, followers };
+        let trails = if cfg.platoon.steering == AutopilotSteering::Trail && pilots.iter().any(Option::is_some) {
+            (0..n).map(|i| pilots[i].is_some().then(|| Trail::straight(predecessor_front(&episode, &params, &truth, i), truth[i].road_heading, truth[i].gap() + 30.0))).collect()
+        } else {
+            Vec::new()
+        };
+        let st = EpisodeState { seed, done: false, followers, trails };
         Ok(Self { cfg: cfg.clone(), trajectories, params: drawn, sim, st, truth, pilots, cmds: vec![Command::default(); n], plan: vec![Plan::default(); n] })
     }
 
@@ -410,9 +427,12 @@ impl Task {
                     let mut c = **template;
                     c.set_state(state);
                     let cmd = c.step(&self.sim.input_of(i));
-                    (command_to_action(cmd, &nominal), Some(c.state()))
+                    (command_to_action(self.steer_on_trail(i, cmd, &nominal), &nominal), Some(c.state()))
                 }
-                (Some(Pilot::Classical(c)), _) => (command_to_action(c.step(&self.sim.input_of(i).meas), &nominal), None),
+                (Some(Pilot::Classical(c)), _) => {
+                    let cmd = c.step(&self.sim.input_of(i).meas);
+                    (command_to_action(self.steer_on_trail(i, cmd, &nominal), &nominal), None)
+                }
                 _ => ([actions[i][0].clamp(-1.0, 1.0), actions[i][1].clamp(-1.0, 1.0)], None),
             };
             self.cmds[i] = action_to_command(a, &nominal);
@@ -422,6 +442,14 @@ impl Task {
         let cfg = &self.cfg;
         let dt = cfg.timing.control_dt();
         self.sim.truths(&mut self.truth);
+        if !self.st.trails.is_empty() {
+            let cfg = self.sim.config();
+            for (i, trail) in self.st.trails.iter_mut().enumerate() {
+                if let Some(trail) = trail {
+                    trail.push(front_of_predecessor(cfg, &self.truth, |j| self.sim.vehicle(j).lf, i));
+                }
+            }
+        }
         let edges = self.sim.scenario().edges;
         let finite = self.sim.is_finite();
         let mut terminated = false;
@@ -464,6 +492,19 @@ impl Task {
         let p = &self.st.followers[self.primary()];
         let reason = if terminated { self.reason() } else { None };
         Ok(StepOutcome { reward: p.terms.total(), terminated, truncated, reason, terms: p.terms })
+    }
+
+    /// `cmd` with its steering along the trail of the car in front, for an autopilot that
+    /// steers so (`platoon.steering = "trail"`).
+    fn steer_on_trail(&mut self, i: usize, cmd: Command, nominal: &VehicleParams) -> Command {
+        let Some(Some(trail)) = self.st.trails.get_mut(i) else {
+            return cmd;
+        };
+        let me = &self.truth[i].follower;
+        let believed = self.cfg.controller.model.over(nominal);
+        let bound = self.cfg.controller.steering_max.min(believed.steering_max);
+        let steering = trail.steer(me.front_axle(believed.lf), me, believed.lf + believed.lr, bound);
+        Command { steering, ..cmd }
     }
 
     /// Follower `i`'s nominal car (the actions' scale).
@@ -617,8 +658,11 @@ impl Task {
         if st.episode.followers.len() != n || st.sim.followers.len() != n {
             return Err(Error::State(format!("the state is of {} followers, this env has {n}", st.episode.followers.len())));
         }
-        if st.episode.followers.iter().zip(&self.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_)))) {
-            return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index or controller)".into()));
+        if st.episode.followers.iter().zip(&self.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_))))
+            || st.episode.trails.len() != self.st.trails.len()
+            || st.episode.trails.iter().zip(&self.st.trails).any(|(a, b)| a.is_some() != b.is_some())
+        {
+            return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index, controller or steering)".into()));
         }
         let (episode, params, drawn) = episode_config(&self.cfg, st.episode.seed);
         if episode == *self.sim.config() && (0..n).all(|i| params[i].vehicle == *self.sim.vehicle(i)) {
@@ -635,6 +679,22 @@ impl Task {
         self.sim.truths(&mut self.truth);
         Ok(())
     }
+}
+
+/// The front axle of follower `i`'s predecessor (the leader for the first), in truths `t`,
+/// `lf(j)` follower `j`'s.
+fn front_of_predecessor(cfg: &Config, t: &[Truth], lf: impl Fn(usize) -> f64, i: usize) -> (f64, f64) {
+    if i == 0 {
+        let (l, k) = (&t[0].leader, &t[0].leader_kin);
+        (l.x + cfg.vehicle.lf * k.cos_psi, l.y + cfg.vehicle.lf * k.sin_psi)
+    } else {
+        t[i - 1].follower.front_axle(lf(i - 1))
+    }
+}
+
+/// [`front_of_predecessor`] at the start, from the followers' parameters.
+fn predecessor_front(cfg: &Config, params: &[FollowerParams], t: &[Truth], i: usize) -> (f64, f64) {
+    front_of_predecessor(cfg, t, |j| params[j].vehicle.lf, i)
 }
 
 /// The diagnostics of [`INFO_FIELDS`] of a pair in state `t`, in order.

@@ -186,6 +186,12 @@ impl VehicleState {
         crate::pose::Pose::new(self.x, self.y, self.psi)
     }
 
+    /// The front axle's position, `lf` ahead of the CG.
+    pub fn front_axle(&self, lf: f64) -> (f64, f64) {
+        let (sin, cos) = self.psi.sin_cos();
+        (self.x + lf * cos, self.y + lf * sin)
+    }
+
     /// Whether every component is finite.
     pub fn is_finite(&self) -> bool {
         self.to_vector().iter().all(|v| v.is_finite())

@@ -5,7 +5,7 @@
 
 use carfollow_core::batch::{Batch, BatchBuffers};
 use carfollow_core::paper::run_reference;
-use carfollow_core::platoon::Autopilot;
+use carfollow_core::platoon::{Autopilot, AutopilotSteering};
 use carfollow_core::scenario::{ExcitationKind, ScenarioName};
 use carfollow_core::task::{INFO_FIELDS, Task};
 use carfollow_core::termination::TerminationReason;
@@ -179,4 +179,65 @@ fn bad_platoons_are_refused_naming_the_field() {
     c.platoon.followers = 2;
     c.platoon.vehicles = vec![Default::default(), Default::default(), Default::default()];
     assert!(c.validate().unwrap_err().to_string().contains("platoon.vehicles: 3 overrides for 2 followers"));
+}
+
+#[test]
+fn a_string_lines_up_along_the_road_and_reads_its_place_across_it() {
+    // Random scenarios draw the first follower's heading off the road's: the others still start
+    // in its place across the road, on the road's heading.
+    let mut c = Config { scenario: ScenarioName::Random, ..Default::default() };
+    c.platoon.followers = 6;
+    c.platoon.agent_index = Some(0);
+    for seed in 0..20 {
+        let mut task = Task::new(&c, seed).unwrap();
+        let first = task.info_row(0);
+        for i in 1..6 {
+            let row = task.info_row(i);
+            assert!((row[col("road_lateral")] - first[col("road_lateral")]).abs() < 1e-9, "seed {seed}: follower {i}: {} vs {}", row[col("road_lateral")], first[col("road_lateral")]);
+            assert!(row[col("road_heading")].abs() < 1e-12 && row[col("heading_follower")].abs() < 1e-12);
+        }
+        // The whole string on the road's curves and through the leader's lane changes, by the
+        // reference controller: nobody leaves the road, and each follower's place across the
+        // road stays within a lane of its predecessor's.
+        let mut worst: f64 = 0.0;
+        loop {
+            let out = task.step_rows(&[[0.0; 2]; 6]).unwrap();
+            for i in 1..6 {
+                let (a, b) = (task.info_row(i - 1), task.info_row(i));
+                worst = worst.max((a[col("road_lateral")] - b[col("road_lateral")]).abs());
+            }
+            if out.terminated || out.truncated {
+                assert!(out.truncated, "seed {seed}: {:?} at {} s", task.reason(), task.sim().time());
+                break;
+            }
+        }
+        assert!(worst < 3.5, "seed {seed}: {worst}");
+    }
+}
+
+#[test]
+fn steering_at_the_car_in_front_is_laterally_string_unstable() {
+    // The paper's lateral law (and pure pursuit) aim at the car in front: down a string of six,
+    // each car cuts the corners and overshoots the lane changes of the one before, and the
+    // string leaves the road where the pair (and the trail-steered string above) does not.
+    for controller in [Autopilot::Smc, Autopilot::Idm] {
+        let mut c = Config { scenario: ScenarioName::Random, ..Default::default() };
+        c.platoon.followers = 6;
+        c.platoon.agent_index = Some(0);
+        c.platoon.controller = controller;
+        c.platoon.steering = AutopilotSteering::Predecessor;
+        let mut off_road = 0;
+        for seed in 0..12 {
+            let mut task = Task::new(&c, seed).unwrap();
+            let out = loop {
+                let out = task.step_rows(&[[0.0; 2]; 6]).unwrap();
+                if out.terminated || out.truncated {
+                    break out;
+                }
+            };
+            // Never the first follower: the pair's law is fine for the pair.
+            off_road += (out.reason == Some(TerminationReason::OffRoad) && task.row_reason(0).is_none()) as u32;
+        }
+        assert!(off_road >= 4, "{controller:?}: {off_road} of 12");
+    }
 }
