@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 import carfollow
 from carfollow import _core
+from carfollow.registration import ENTRY_POINTS
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -93,7 +94,8 @@ actions = st.lists(
 
 def _make(cfg: dict) -> gym.Env:
     kw = {k: v for k, v in cfg.items() if k != "scenario"}
-    env_id = {v: k for k, v in carfollow.ENV_IDS.items()}[cfg["scenario"]]
+    # The pair's id of the scenario (Platoon-v0 draws the random scenario for a string).
+    env_id = {v: k for k, v in carfollow.ENV_IDS.items() if k not in ENTRY_POINTS}[cfg["scenario"]]
     return gym.make(env_id, **kw)
 
 

@@ -197,7 +197,7 @@ def test_the_shipped_traffic_is_followed_without_failure() -> None:
         rollouts("recorded", ["random"], [0])
 
 
-def _highd(tmp: Path) -> Path:
+def highd_recording(tmp: Path) -> Path:
     """A tiny highD recording: vehicle 2 follows vehicle 1 towards -x (direction 1, upper half),
     vehicle 4 follows 3 towards +x (direction 2) for too short a time, 5 drives alone."""
     (tmp / "01_recordingMeta.csv").write_text(
@@ -224,7 +224,7 @@ def _highd(tmp: Path) -> Path:
 
 
 def test_highd_importer_handles_its_frame_and_directions(tmp_path: Path) -> None:
-    tracks, report = highd.import_highd(_highd(tmp_path), min_duration=10.0)
+    tracks, report = highd.import_highd(highd_recording(tmp_path), min_duration=10.0)
     assert (report.vehicles, report.pairs, report.kept) == (5, 2, 1), str(report)
     assert report.dropped == {"following for less than 10 s": 1}
     (tr,) = tracks

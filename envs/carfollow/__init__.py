@@ -1,7 +1,8 @@
 """carfollow: Gymnasium car-following environments on a Rust core.
 
 Importing the package registers ``carfollow/LaneChange-v0``, ``carfollow/StopAndGo-v0`` and
-``carfollow/Random-v0``.
+``carfollow/Random-v0``, ``carfollow/Trajectory-v0``, ``carfollow/Traffic-v0`` and
+``carfollow/Platoon-v0``.
 """
 
 from carfollow._core import (
@@ -19,6 +20,7 @@ from carfollow._core import (
 )
 from carfollow.env import CarFollowEnv, make
 from carfollow.errors import ActionError, CarfollowError, ConfigError, ShapeError, StateError
+from carfollow.platoon import PlatoonEnv, PlatoonParallelEnv, platoon_env
 from carfollow.policies import HeadwayPDPolicy, IDMPolicy, RandomPolicy, SlidingModePolicy, make_policy
 from carfollow.registration import ENV_IDS, register_envs
 from carfollow.vector import CarFollowVectorEnv
@@ -51,6 +53,8 @@ __all__ = [
     "CarfollowError",
     "ConfigError",
     "HeadwayPDPolicy",
+    "PlatoonEnv",
+    "PlatoonParallelEnv",
     "IDMPolicy",
     "RandomPolicy",
     "ShapeError",
@@ -61,6 +65,7 @@ __all__ = [
     "features",
     "make",
     "make_policy",
+    "platoon_env",
     "register_envs",
     "validate_config",
 ]

@@ -24,6 +24,12 @@ carfollow import-trajectories --format highd|ngsim|sumo-fcd IN ... --out FILE [-
 carfollow traffic --source sumo|highway-env --out FILE [--seed N] [--duration S]
     Simulates traffic on a straight highway with SUMO or highway-env and records it as a
     trajectory set (the simulator's own follower kept).
+
+carfollow platoon --out DIR [--followers N] [--controller smc|cacc|idm|pd] [--headway H]
+                  [--excitation brake|sine|stop_and_go|random] [--set SECTION.FIELD=VALUE ...]
+    String stability of a platoon: norms of spacing errors and accelerations down the string
+    under the excitation, a frequency sweep of |Gamma(f)| from 0.01 to 1 Hz, a verdict;
+    writes metrics.md, metrics.json, platoon.png and the time series.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import numpy as np
 
 import carfollow
 from carfollow import _core
+from carfollow.env import merge_sections
 from carfollow.episode import Episode, run_episode
 from carfollow.policies import SlidingModePolicy, make_policy, model_env_kwargs
 
@@ -182,6 +189,41 @@ def _cmd_traffic(args: argparse.Namespace) -> int:
     return 0
 
 
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """``["spacing.time_headway=0.6", "v2v.delay=0.1"]`` as configuration sections (values read
+    as JSON, else as strings)."""
+    sections: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        path = key.split(".")
+        if not sep or len(path) < 2 or not all(path):
+            raise carfollow.ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE, e.g. actuators.torque_lag=0.5")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = sections
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+        node[path[-1]] = value
+    return sections
+
+
+def _cmd_platoon(args: argparse.Namespace) -> int:
+    from carfollow import string_stability
+
+    sections = parse_set(args.set or [])
+    over: dict[str, Any] = {"platoon": {"controller": args.controller}, "excitation": {"kind": args.excitation}}
+    if args.headway is not None:
+        over["spacing"] = {"time_headway": args.headway}
+    sections = merge_sections(sections, over)
+    run, metrics = string_stability.study(args.followers, sections, with_sweep=not args.no_sweep)
+    paths = string_stability.write(run, metrics, args.out)
+    print((args.out / "metrics.md").read_text())
+    print(f"wrote {', '.join(p.name for p in paths)} to {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="carfollow", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -222,6 +264,18 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--min-duration", type=float, default=60.0, help="shortest pair kept [s] (default 60)")
     t.add_argument("--max-pairs", type=int, help="keep at most this many pairs, spread over the run")
     t.set_defaults(run=_cmd_traffic)
+    q = sub.add_parser("platoon", help="string stability of a platoon: norms down the string, a frequency sweep, plots")
+    q.add_argument("--followers", type=int, default=8, help="followers behind the leader (default 8)")
+    q.add_argument("--controller", default="smc", choices=list(_core.AUTOPILOTS),
+                   help="every follower's controller (default smc; cacc: with V2V)")  # fmt: skip
+    q.add_argument("--headway", type=float, help="time headway h of the spacing policy [s] (default: the paper's 2 s)")
+    q.add_argument("--excitation", default="brake", choices=["brake", "sine", "stop_and_go", "random"],
+                   help="the leader's drive for the time-domain test (default brake)")  # fmt: skip
+    q.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="any configuration field, e.g. actuators.torque_lag=0.5 (repeatable)")  # fmt: skip
+    q.add_argument("--no-sweep", action="store_true", help="skip the frequency sweep")
+    q.add_argument("--out", type=Path, required=True, help="output directory")
+    q.set_defaults(run=_cmd_platoon)
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import load_env_creator
 
 from carfollow import _core
 from carfollow.errors import ConfigError, ShapeError
@@ -313,7 +314,12 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
 
         if self._renderer is None:
             self._renderer = Renderer(self.config, human=self.render_mode == "human")
-        frame = self._renderer.draw(self._core.info(), self._core.road_outline(ROAD_BEHIND, ROAD_AHEAD))
+        road = self._core.road_outline(ROAD_BEHIND, ROAD_AHEAD)
+        if self._core.rows == 1:
+            frame = self._renderer.draw(self._core.info(), road)
+        else:
+            infos = [dict(zip(_core.INFO_FIELDS, row, strict=True)) for row in self._core.rows_now()[1]]
+            frame = self._renderer.draw(infos, road, self._core.primary)
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
@@ -357,7 +363,9 @@ def make(env_id: str, **kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
         if isinstance(value, dict) and isinstance(kwargs.get(name), dict):
             kwargs[name] = merge_sections(value, kwargs[name])
     if "max_episode_steps" not in kwargs:
-        probe = CarFollowEnv(**{**spec.kwargs, **{k: v for k, v in kwargs.items() if k != "render_mode"}})
+        entry = spec.entry_point
+        creator: Any = load_env_creator(entry) if isinstance(entry, str) else entry
+        probe: CarFollowEnv = creator(**{**spec.kwargs, **{k: v for k, v in kwargs.items() if k != "render_mode"}})
         whole = probe.config["scenario"] == "trajectory" and probe.config["trajectory"]["window"] is None
         kwargs["max_episode_steps"] = None if whole else episode_steps(probe._core.scenario["duration"], probe.config)
     return gym.make(env_id, **kwargs)

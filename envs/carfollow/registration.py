@@ -17,6 +17,7 @@ ENV_IDS = {
     "carfollow/Random-v0": "random",
     "carfollow/Trajectory-v0": "trajectory",
     "carfollow/Traffic-v0": "trajectory",
+    "carfollow/Platoon-v0": "random",
 }
 
 #: Registered keyword arguments beside the scenario.
@@ -25,7 +26,12 @@ KWARGS: dict[str, dict[str, Any]] = {
     "carfollow/Trajectory-v0": {},
     # The traffic shipped with the package (SUMO and highway-env), in windows of 60 s.
     "carfollow/Traffic-v0": {"trajectory": {"file": "traffic", "window": 60.0}},
+    # Mixed autonomy: the agent drives the 2nd of 4 followers; the others run the reference controller.
+    "carfollow/Platoon-v0": {"followers": 4, "agent_index": 2},
 }
+
+#: ids whose env classes are not the pair's.
+ENTRY_POINTS = {"carfollow/Platoon-v0": ("carfollow.platoon:PlatoonEnv", "carfollow.platoon:PlatoonVectorEnv")}
 
 
 def register_envs() -> None:
@@ -42,10 +48,13 @@ def register_envs() -> None:
         else:
             # The time limit is the scenario's own duration at the default control rate.
             steps = int(round(_core.CoreEnv({"scenario": scenario}).scenario["duration"] * control_hz))
+        entry, vector_entry = ENTRY_POINTS.get(
+            env_id, ("carfollow.env:CarFollowEnv", "carfollow.vector:CarFollowVectorEnv")
+        )
         gym.register(
             id=env_id,
-            entry_point="carfollow.env:CarFollowEnv",
-            vector_entry_point="carfollow.vector:CarFollowVectorEnv",
+            entry_point=entry,
+            vector_entry_point=vector_entry,
             kwargs=kwargs,
             max_episode_steps=steps,
         )

@@ -67,26 +67,37 @@ class Renderer:
         ax.set_xticks([])
         ax.set_yticks([])
         self._edges: list[Any] = []
-        self._trail_l = ax.plot([], [], color="#4fa3ff", lw=1, alpha=0.7)[0]
-        self._trail_f = ax.plot([], [], color="#ffb347", lw=1, alpha=0.7)[0]
-        self._gap = ax.plot([], [], color="#ff5050", lw=1.5)[0]
-        self._leader = Polygon(np.zeros((4, 2)), closed=True, color="#1f77ff")
-        self._follower = Polygon(np.zeros((4, 2)), closed=True, color="#ff8c00")
-        ax.add_patch(self._leader)
-        ax.add_patch(self._follower)
         self._title = self._fig.text(0.01, 0.93, "", fontsize=9, family="monospace")
-        self._pl: deque[tuple[float, float]] = deque(maxlen=_TRAIL)
-        self._pf: deque[tuple[float, float]] = deque(maxlen=_TRAIL)
+        self._polygon = Polygon
+        self._cars: list[Any] = []  # leader first, then the followers
+        self._trails: list[Any] = []
+        self._gaps: list[Any] = []
+        self._history: list[deque[tuple[float, float]]] = []
 
-    def draw(self, info: dict[str, Any], road: dict[str, Any]) -> np.ndarray:
-        """A frame of the state in ``info`` on ``road`` (the core's ``road_outline``)."""
-        xl, yl, psl = info["x_leader"], info["y_leader"], info["heading_leader"]
-        xf, yf, psf = info["x_follower"], info["y_follower"], info["heading_follower"]
-        if info["t"] == 0.0:
-            for trail in (self._pl, self._pf):
+    def _grow(self, n: int) -> None:
+        """Artists for a leader and ``n`` followers (the first follower orange, the rest lighter)."""
+        while len(self._cars) < n + 1:
+            k = len(self._cars)
+            colour = "#1f77ff" if k == 0 else ("#ff8c00" if k == 1 else "#ffc266")
+            car = self._polygon(np.zeros((4, 2)), closed=True, color=colour)
+            self._ax.add_patch(car)
+            self._cars.append(car)
+            self._trails.append(self._ax.plot([], [], color="#4fa3ff" if k == 0 else "#ffb347", lw=1, alpha=0.7)[0])
+            self._history.append(deque(maxlen=_TRAIL))
+            if k > 0:
+                self._gaps.append(self._ax.plot([], [], color="#ff5050", lw=1.5)[0])
+
+    def draw(self, info: dict[str, Any] | list[dict[str, Any]], road: dict[str, Any], primary: int = 0) -> np.ndarray:
+        """A frame of the state in ``info`` (the diagnostics of each follower, front to back, or
+        of the pair's one) on ``road`` (the core's ``road_outline``); the title shows follower
+        ``primary``'s."""
+        rows = info if isinstance(info, list) else [info]
+        self._grow(len(rows))
+        poses = [(rows[0]["x_leader"], rows[0]["y_leader"], rows[0]["heading_leader"])]
+        poses += [(r["x_follower"], r["y_follower"], r["heading_follower"]) for r in rows]
+        if rows[0]["t"] == 0.0:
+            for trail in self._history:
                 trail.clear()
-        self._pl.append((xl, yl))
-        self._pf.append((xf, yf))
         # The lane lines: offsets from the road's reference line, whatever was drawn before.
         c = np.asarray(road["centre"], dtype=np.float64).reshape(-1, 3)
         lines = road["lines"]
@@ -97,21 +108,31 @@ class Renderer:
             line.set_linestyle("-" if solid else "--")
         for line in self._edges[len(lines) :]:
             line.set_data([], [])
-        self._trail_l.set_data(*np.array(self._pl).T)
-        self._trail_f.set_data(*np.array(self._pf).T)
-        self._leader.set_xy(_car(xl, yl, psl, self._lf, self._lr))
-        self._follower.set_xy(_car(xf, yf, psf, self._lf, self._lr))
-        q = (xl - self._lr * math.cos(psl), yl - self._lr * math.sin(psl))
-        s = (xf + self._lf * math.cos(psf), yf + self._lf * math.sin(psf))
-        self._gap.set_data([s[0], q[0]], [s[1], q[1]])
-        # Follow the pair: both cars in view, whatever the gap.
-        mx, my = (xl + xf) / 2, (yl + yf) / 2
-        half = max(_VIEW_MIN, abs(xl - xf) + 2 * _VIEW_MARGIN, (abs(yl - yf) + 2 * _VIEW_MARGIN) / _ASPECT) / 2
+        for k, (x, y, psi) in enumerate(poses):
+            self._history[k].append((x, y))
+            self._trails[k].set_data(*np.array(self._history[k]).T)
+            self._cars[k].set_xy(_car(x, y, psi, self._lf, self._lr))
+            if k > 0:
+                (xp, yp, pp) = poses[k - 1]
+                q = (xp - self._lr * math.cos(pp), yp - self._lr * math.sin(pp))
+                s = (x + self._lf * math.cos(psi), y + self._lf * math.sin(psi))
+                self._gaps[k - 1].set_data([s[0], q[0]], [s[1], q[1]])
+        for k in range(len(poses), len(self._cars)):
+            self._cars[k].set_xy(np.zeros((4, 2)))
+            self._trails[k].set_data([], [])
+            self._gaps[k - 1].set_data([], [])
+        # Follow the string: every car in view, whatever the gaps.
+        xs, ys = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+        mx, my = (xs.max() + xs.min()) / 2, (ys.max() + ys.min()) / 2
+        span = max(_VIEW_MIN, np.ptp(xs) + 2 * _VIEW_MARGIN, (np.ptp(ys) + 2 * _VIEW_MARGIN) / _ASPECT)
+        half = span / 2
         self._ax.set_xlim(mx - half, mx + half)
         self._ax.set_ylim(my - _ASPECT * half, my + _ASPECT * half)
+        r = rows[primary]
+        who = f"follower {primary + 1}/{len(rows)}   " if len(rows) > 1 else ""
         self._title.set_text(
-            f"t {info['t']:6.2f} s   gap {info['gap']:6.2f} m   spacing error {info['spacing_error']:+6.2f} m   "
-            f"v {info['vx_follower']:5.2f}/{info['vx_leader']:5.2f} m/s   dyr {info['lateral_offset']:+5.2f} m"
+            f"t {r['t']:6.2f} s   {who}gap {r['gap']:6.2f} m   spacing error {r['spacing_error']:+6.2f} m   "
+            f"v {r['vx_follower']:5.2f}/{r['vx_leader']:5.2f} m/s   dyr {r['lateral_offset']:+5.2f} m"
         )
         canvas = self._fig.canvas
         canvas.draw()

@@ -22,6 +22,11 @@ class CarFollowSB3VecEnv(VecEnv):
     ``infos[i]["TimeLimit.truncated"]`` tells truncation from termination. Gives the numbers of
     ``DummyVecEnv`` over single envs seeded alike (``seed(s)`` seeds env ``i`` with ``s + i``).
 
+    With a ``platoon`` section, every follower an agent drives is a row of the vector env
+    (``num_envs = platoons * followers`` with ``platoon.agent_index`` unset): one shared policy
+    trains on every follower at once, fed by the Rust batch (:meth:`platoons`). A platoon's rows
+    end and restart together.
+
     ``info_keywords`` names diagnostics (``carfollow.INFO_FIELDS``) to copy into every env's
     info dict at every step; by default only ended envs get entries, which keeps large batches
     fast.
@@ -44,18 +49,31 @@ class CarFollowSB3VecEnv(VecEnv):
         self._info_cols = [(k, _core.INFO_FIELDS.index(k)) for k in info_keywords]
         self.config = self._b.config
         self.render_mode = None
-        super().__init__(self._b.n, self._b.single_observation_space, self._b.single_action_space)
+        super().__init__(self._b.n * self._b.width, self._b.single_observation_space, self._b.single_action_space)
         self._actions: np.ndarray | None = None
+
+    @classmethod
+    def platoons(cls, env_id: str, platoons: int, followers: int, **kwargs: Any) -> CarFollowSB3VecEnv:
+        """``platoons`` platoons of ``followers`` followers behind ``env_id``'s leaders, every
+        follower a row driven by the policy (``num_envs = platoons * followers``)."""
+        return cls.from_id(env_id, platoons, **{**kwargs, "followers": followers, "agent_index": None})
 
     @classmethod
     def from_id(cls, env_id: str, num_envs: int, **kwargs: Any) -> CarFollowSB3VecEnv:
         """The SB3 vector env for a registered id (its scenario). Episodes end at the configured
         scenario's end (truncation by the core), whatever the rates, unless
         ``max_episode_steps`` is given."""
-        return cls(num_envs, **{**gym.spec(env_id).kwargs, **kwargs})
+        from carfollow.platoon import platoon_section
+
+        spec = platoon_section(gym.spec(env_id).kwargs)
+        given = platoon_section(kwargs)
+        platoon = {**spec.get("platoon", {}), **given.get("platoon", {})}
+        return cls(num_envs, **{**spec, **given, **({"platoon": platoon} if platoon else {})})
 
     def reset(self) -> np.ndarray:
-        obs, _, _ = self._b.reset(self._seeds)
+        # SB3 seeds rows; a platoon takes the seed of its first row.
+        seeds = self._seeds[:: self._b.width] if self._seeds else self._seeds
+        obs, _, _ = self._b.reset(seeds)
         self._reset_seeds()
         return obs
 
@@ -65,11 +83,12 @@ class CarFollowSB3VecEnv(VecEnv):
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         if self._actions is None:
             raise gym.error.ResetNeeded("step_async() before step_wait()")
-        n = self.num_envs
-        none = np.zeros(n, bool)
-        obs, rewards, terminated, truncated, info, _ = self._b.core.step(self._actions, none, np.zeros(n, np.uint64))
-        truncated = self._b.time_limit(truncated, none)
-        dones = terminated | truncated
+        n, b = self.num_envs, self._b
+        none = np.zeros(b.n, bool)
+        obs, rewards, terminated, truncated, info, _ = b.step(self._actions, none)
+        truncated = b.time_limit(truncated, none)
+        ended_envs = terminated | truncated
+        dones, terminated, truncated = b.expand(ended_envs), b.expand(terminated), b.expand(truncated)
         infos: list[dict[str, Any]] = [{k: float(info[i, j]) for k, j in self._info_cols} for i in range(n)]
         if dones.any():
             ended = np.flatnonzero(dones)
@@ -77,9 +96,9 @@ class CarFollowSB3VecEnv(VecEnv):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
                 infos[i]["termination_reason"] = REASONS[int(info[i, TERMINATION_CODE])]
-            fresh = self._b.core.reset_where(dones, self._b.episode_seeds(dones))[0]
+            fresh = b.select(b.core.reset_where(ended_envs, b.episode_seeds(ended_envs))[0])
             obs[ended] = fresh[ended]
-            self._b.steps[ended] = 0
+            b.steps[ended_envs] = 0
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

@@ -43,7 +43,11 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> list[int | No
 
 class Batch:
     """What both vector envs share: the core batch, per-env ``np_random`` streams (as a single
-    env's), step counters for ``max_episode_steps``, and the conversion of actions."""
+    env's), step counters for ``max_episode_steps``, and the conversion of actions.
+
+    In a platoon every follower is a row of the core's outputs (``rows`` per env); the vector
+    envs see the agents' rows (``width`` per env: all followers, or ``platoon.agent_index``'s
+    one), which ``select`` picks out and ``actions`` scatters back into."""
 
     def __init__(
         self,
@@ -74,6 +78,22 @@ class Batch:
         self.max_episode_steps = max_episode_steps
         self.rngs: list[np.random.Generator | None] = [None] * self.n
         self.steps = np.zeros(self.n, np.int64)
+        self.rows = self.core.rows
+        k = self.config["platoon"]["agent_index"]
+        agents = list(range(self.rows)) if k is None else ([] if k == 0 else [k - 1])
+        if not agents:
+            raise ConfigError("platoon.agent_index = 0 leaves no follower to an agent: a vector env needs one")
+        self.width = len(agents)
+        #: Rows of the core's outputs that the agents see (None: all of them, in order).
+        self.index = None if self.width == self.rows else (np.arange(self.n)[:, None] * self.rows + agents).ravel()
+
+    def select(self, a: np.ndarray) -> np.ndarray:
+        """The agents' rows of a core output."""
+        return a if self.index is None else a[self.index]
+
+    def expand(self, per_env: np.ndarray) -> np.ndarray:
+        """A per-env array repeated for each of the env's agents' rows."""
+        return per_env if self.width == 1 else np.repeat(per_env, self.width)
 
     def episode_seeds(self, which: np.ndarray) -> np.ndarray:
         """Next episode seeds (from each env's ``np_random``) for the envs in ``which``."""
@@ -91,10 +111,24 @@ class Batch:
                 self.rngs[i] = seeding.np_random(s)[0]
         obs, _, _, _, info, terms = self.core.reset(self.episode_seeds(np.ones(self.n, bool)).tolist())
         self.steps[:] = 0
-        return obs, info, terms
+        return self.select(obs), self.select(info), self.select(terms)
+
+    def step(self, actions: Any, reset: np.ndarray) -> tuple[np.ndarray, ...]:
+        """One step of every env (``reset`` ones restart instead); the agents' rows of
+        ``(obs, rewards, terminated, truncated, info, terms)``, the flags per env."""
+        out = self.core.step(self.actions(actions), reset, self.episode_seeds(reset))
+        obs, rewards, terminated, truncated, info, terms = (self.select(a) for a in out)
+        if self.width > 1 or self.rows > 1:
+            terminated, truncated = out[2][:: self.rows], out[3][:: self.rows]
+        return obs, rewards, terminated, truncated, info, terms
 
     def actions(self, actions: Any) -> np.ndarray:
-        return np.ascontiguousarray(as_action(actions, (self.n, 2)), dtype=np.float64)
+        a = np.ascontiguousarray(as_action(actions, (self.n * self.width, 2)), dtype=np.float64)
+        if self.index is None:
+            return a
+        full = np.zeros((self.n * self.rows, 2))
+        full[self.index] = a
+        return full
 
     def time_limit(self, truncated: np.ndarray, reset: np.ndarray) -> np.ndarray:
         """Counts the step and truncates at ``max_episode_steps`` (as ``TimeLimit`` does)."""
@@ -171,6 +205,11 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if render_mode is not None:
             raise ConfigError(f"render_mode = {render_mode!r}; the native vector env does not render (allowed: None)")
         self._b = Batch(num_envs, scenario, observation, threads, max_episode_steps, sections)
+        if self._b.width != 1:
+            raise ConfigError(
+                f"a platoon of {self._b.width} agents: use carfollow.platoon_env (PettingZoo) or "
+                "CarFollowSB3VecEnv (a row per follower); this vector env drives one follower per env"
+            )
         self.num_envs = self._b.n
         self.config = self._b.config
         self.features = self._b.features
@@ -195,9 +234,8 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._done is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = self._b.actions(actions)
         reset = self._done
-        obs, rewards, terminated, truncated, info, terms = self._b.core.step(a, reset, self._b.episode_seeds(reset))
+        obs, rewards, terminated, truncated, info, terms = self._b.step(actions, reset)
         truncated = self._b.time_limit(truncated, reset)
         self._done = terminated | truncated
         params = (self._b.core.episode_params(), reset.copy()) if reset.any() else None
