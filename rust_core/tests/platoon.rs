@@ -197,11 +197,15 @@ fn a_string_lines_up_along_the_road_and_reads_its_place_across_it() {
             assert!(row[col("road_heading")].abs() < 1e-12 && row[col("heading_follower")].abs() < 1e-12);
         }
         // The whole string on the road's curves and through the leader's lane changes, by the
-        // reference controller: nobody leaves the road, and each follower's place across the
-        // road stays within a lane of its predecessor's.
+        // reference controller: nobody leaves the road, and the spread across the road between
+        // neighbours stays what the pair shows between leader and first follower (the car in
+        // front may be mid lane change), give or take a third of a lane: no amplification.
         let mut worst: f64 = 0.0;
+        let mut pair: f64 = 0.0;
         loop {
             let out = task.step_rows(&[[0.0; 2]; 6]).unwrap();
+            let first = task.info_row(0);
+            pair = pair.max((first[col("road_lateral_leader")] - first[col("road_lateral")]).abs());
             for i in 1..6 {
                 let (a, b) = (task.info_row(i - 1), task.info_row(i));
                 worst = worst.max((a[col("road_lateral")] - b[col("road_lateral")]).abs());
@@ -211,7 +215,7 @@ fn a_string_lines_up_along_the_road_and_reads_its_place_across_it() {
                 break;
             }
         }
-        assert!(worst < 3.5, "seed {seed}: {worst}");
+        assert!(worst < pair + 1.2, "seed {seed}: neighbours {worst} m apart across the road, the pair {pair} m");
     }
 }
 
