@@ -437,7 +437,9 @@ impl Sim {
             for (i, (f, unit)) in self.st.followers.iter_mut().zip(&self.units).enumerate() {
                 let cmd = if unit.ideal_actuators { f.command } else { f.actuators.update(f.command) };
                 // RK4 in the global frame, stage trigonometry from the step's start.
-                let (f0, model) = (f.vehicle, unit.model);
+                // The model by reference: copying it (272 bytes) twice a substep was a tenth of
+                // the pair's step.
+                let (f0, model) = (f.vehicle, &unit.model);
                 let trig0 = f0.psi.sin_cos();
                 let rhs = |_t: f64, x: &SVector<f64, 6>| {
                     let s = VehicleState::from_vector(x);

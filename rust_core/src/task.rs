@@ -1,13 +1,14 @@
 //! The car-following task on top of a [`Sim`]: normalized actions, observations, reward,
 //! termination and the per-step diagnostics. The Python environments are thin shells over it.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use crate::classical::{ClassicalController, HeadwayPdParams, IdmParams, Longitudinal};
 use crate::config::Config;
-use crate::controller::{ControllerInput, ControllerState, SlidingModeController};
+use crate::controller::{ControllerInput, ControllerParams, ControllerState, SlidingModeController};
 use crate::error::{Error, Result};
 use crate::observation::{COMMON_LEN, OBS_MAX, ObservationMode, scale_into};
 use crate::observer::Estimates;
@@ -181,6 +182,26 @@ struct Plan {
     action: [f64; 2],
     pilot: Option<ControllerState>,
     steering: f64,
+}
+
+/// `cmd` with its steering along `trail`, the path of the car in front, for an autopilot that
+/// steers so (`platoon.steering = "trail"`); `me` is the follower's state.
+fn steer_on_trail(trail: Option<&mut Trail>, me: &VehicleState, controller: &ControllerParams, cmd: Command, nominal: &VehicleParams) -> Command {
+    let Some(trail) = trail else {
+        return cmd;
+    };
+    let believed = controller.model.over(nominal);
+    let bound = controller.steering_max.min(believed.steering_max);
+    let steering = trail.steer(me.front_axle(believed.lf), me, believed.lf + believed.lr, bound);
+    Command { steering, ..cmd }
+}
+
+/// Follower `i`'s nominal car (the actions' scale), borrowed unless it has overrides.
+fn nominal_vehicle(cfg: &Config, i: usize) -> Cow<'_, VehicleParams> {
+    match cfg.platoon.vehicles.get(i) {
+        Some(o) => Cow::Owned(o.over(&cfg.vehicle)),
+        None => Cow::Borrowed(&cfg.vehicle),
+    }
 }
 
 /// Sensor-noise seed for an episode seed (a different stream from the scenario's).
@@ -421,17 +442,19 @@ impl Task {
         // Every command first: an error below leaves the state as it was.
         #[allow(clippy::needless_range_loop)] // one follower's pieces across several vectors
         for i in 0..n {
-            let nominal = self.nominal_vehicle(i);
+            let nominal = nominal_vehicle(&self.cfg, i);
+            let trail = self.st.trails.get_mut(i).and_then(Option::as_mut);
+            let me = &self.truth[i].follower;
             let (a, pilot) = match (&self.pilots[i], self.st.followers[i].pilot) {
                 (Some(Pilot::Sliding(template)), Some(state)) => {
                     let mut c = **template;
                     c.set_state(state);
                     let cmd = c.step(&self.sim.input_of(i));
-                    (command_to_action(self.steer_on_trail(i, cmd, &nominal), &nominal), Some(c.state()))
+                    (command_to_action(steer_on_trail(trail, me, &self.cfg.controller, cmd, &nominal), &nominal), Some(c.state()))
                 }
                 (Some(Pilot::Classical(c)), _) => {
                     let cmd = c.step(&self.sim.input_of(i).meas);
-                    (command_to_action(self.steer_on_trail(i, cmd, &nominal), &nominal), None)
+                    (command_to_action(steer_on_trail(trail, me, &self.cfg.controller, cmd, &nominal), &nominal), None)
                 }
                 _ => ([actions[i][0].clamp(-1.0, 1.0), actions[i][1].clamp(-1.0, 1.0)], None),
             };
@@ -492,24 +515,6 @@ impl Task {
         let p = &self.st.followers[self.primary()];
         let reason = if terminated { self.reason() } else { None };
         Ok(StepOutcome { reward: p.terms.total(), terminated, truncated, reason, terms: p.terms })
-    }
-
-    /// `cmd` with its steering along the trail of the car in front, for an autopilot that
-    /// steers so (`platoon.steering = "trail"`).
-    fn steer_on_trail(&mut self, i: usize, cmd: Command, nominal: &VehicleParams) -> Command {
-        let Some(Some(trail)) = self.st.trails.get_mut(i) else {
-            return cmd;
-        };
-        let me = &self.truth[i].follower;
-        let believed = self.cfg.controller.model.over(nominal);
-        let bound = self.cfg.controller.steering_max.min(believed.steering_max);
-        let steering = trail.steer(me.front_axle(believed.lf), me, believed.lf + believed.lr, bound);
-        Command { steering, ..cmd }
-    }
-
-    /// Follower `i`'s nominal car (the actions' scale).
-    fn nominal_vehicle(&self, i: usize) -> VehicleParams {
-        self.cfg.platoon.vehicles.get(i).map_or(self.cfg.vehicle, |o| o.over(&self.cfg.vehicle))
     }
 
     /// The string term of each follower's reward: `-dt w` times the mean capped spacing cost of
