@@ -85,7 +85,22 @@ pub struct Batch {
     tasks: Vec<Task>,
     obs_len: usize,
     rows: usize,
-    pool: Option<rayon::ThreadPool>,
+    workers: Workers,
+}
+
+/// One env's share of a step, as the zipped iterators yield it: its index and task, then its rows
+/// of observations, diagnostics and reward terms, and of rewards and flags.
+type EnvRows<'a> = (((((usize, &'a mut Task), &'a mut [f32]), &'a mut [f64]), &'a mut [f64]), ((&'a mut [f64], &'a mut [bool]), &'a mut [bool]));
+
+/// Where a batch steps its envs.
+#[derive(Debug)]
+enum Workers {
+    /// Rayon's global pool (`threads = 0`).
+    Global,
+    /// The caller's thread (`threads = 1`).
+    Caller,
+    /// A pool of its own (`threads > 1`).
+    Pool(rayon::ThreadPool),
 }
 
 /// Envs per rayon job: enough work per job to amortize scheduling.
@@ -93,7 +108,7 @@ const MIN_CHUNK: usize = 8;
 
 impl Batch {
     /// `cfgs.len()` envs, env `i` with `cfgs[i]` and `seeds[i]`. All must observe in the same
-    /// mode. `threads = 0` uses rayon's global pool.
+    /// mode. `threads = 0` uses rayon's global pool, 1 the caller's thread, more a pool of its own.
     pub fn new(cfgs: &[Config], seeds: &[u64], threads: usize) -> Result<Self> {
         Self::with_trajectories(cfgs, seeds, threads, None)
     }
@@ -114,18 +129,18 @@ impl Batch {
         if let Some(i) = cfgs.iter().position(|c| c.platoon.followers != rows) {
             return Err(inconsistent("", &format!("configs[{i}].platoon.followers"), "every env of a batch must have as many followers"));
         }
-        let pool = if threads > 0 {
-            Some(
+        let workers = match threads {
+            0 => Workers::Global,
+            1 => Workers::Caller,
+            _ => Workers::Pool(
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
                     .build()
                     .map_err(|e| Error::State(format!("cannot start {threads} threads: {e}")))?,
-            )
-        } else {
-            None
+            ),
         };
         let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::with_trajectories(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
-        Ok(Self { tasks, obs_len: mode.len(), rows: rows as usize, pool })
+        Ok(Self { tasks, obs_len: mode.len(), rows: rows as usize, workers })
     }
 
     /// `n` envs sharing one configuration.
@@ -238,38 +253,53 @@ impl Batch {
         }
         let obs_len = self.obs_len;
         let BatchOut { obs, rewards, terminated, truncated, info, terms } = out;
-        let (pool, tasks) = (&self.pool, &mut self.tasks);
-        let mut work = move || {
-            tasks
-                .par_iter_mut()
-                .enumerate()
-                .zip(obs.par_chunks_exact_mut(rows * obs_len))
-                .zip(info.par_chunks_exact_mut(rows * INFO_LEN))
-                .zip(terms.par_chunks_exact_mut(rows * TERMS_LEN))
-                .zip(rewards.par_chunks_exact_mut(rows).zip(terminated.par_chunks_exact_mut(rows)).zip(truncated.par_chunks_exact_mut(rows)))
-                .with_min_len(MIN_CHUNK)
-                .try_for_each(|(((((i, task), o), inf), te), ((r, term), trunc))| -> Result<()> {
-                    let (mut done, mut cut) = (false, false);
-                    if reset[i] {
-                        task.reset(seeds[i])?;
-                    } else if let Some(a) = actions {
-                        let (pairs, _) = a[2 * rows * i..2 * rows * (i + 1)].as_chunks::<2>();
-                        let step = task.step_rows(pairs)?;
-                        (done, cut) = (step.terminated, step.truncated);
-                    }
-                    for k in 0..rows {
-                        r[k] = if reset[i] || actions.is_none() { 0.0 } else { task.row_terms(k).total() };
-                        (term[k], trunc[k]) = (done, cut);
-                        task.observe_row(k, &mut o[k * obs_len..(k + 1) * obs_len]);
-                        inf[k * INFO_LEN..(k + 1) * INFO_LEN].copy_from_slice(&task.info_row(k));
-                        te[k * TERMS_LEN..(k + 1) * TERMS_LEN].copy_from_slice(&task.row_terms(k).values());
-                    }
-                    Ok(())
-                })
+        // One env: its action, or its reset, and all of its rows of output.
+        let one = |(((((i, task), o), inf), te), ((r, term), trunc)): EnvRows<'_>| -> Result<()> {
+            let (mut done, mut cut) = (false, false);
+            if reset[i] {
+                task.reset(seeds[i])?;
+            } else if let Some(a) = actions {
+                let (pairs, _) = a[2 * rows * i..2 * rows * (i + 1)].as_chunks::<2>();
+                let step = task.step_rows(pairs)?;
+                (done, cut) = (step.terminated, step.truncated);
+            }
+            for k in 0..rows {
+                r[k] = if reset[i] || actions.is_none() { 0.0 } else { task.row_terms(k).total() };
+                (term[k], trunc[k]) = (done, cut);
+                task.observe_row(k, &mut o[k * obs_len..(k + 1) * obs_len]);
+                inf[k * INFO_LEN..(k + 1) * INFO_LEN].copy_from_slice(&task.info_row(k));
+                te[k * TERMS_LEN..(k + 1) * TERMS_LEN].copy_from_slice(&task.row_terms(k).values());
+            }
+            Ok(())
         };
-        match pool {
-            Some(pool) => pool.install(work),
-            None => work(),
+        let tasks = &mut self.tasks;
+        match &self.workers {
+            // One thread: on the caller's, without a hop to a pool.
+            Workers::Caller => tasks
+                .iter_mut()
+                .enumerate()
+                .zip(obs.chunks_exact_mut(rows * obs_len))
+                .zip(info.chunks_exact_mut(rows * INFO_LEN))
+                .zip(terms.chunks_exact_mut(rows * TERMS_LEN))
+                .zip(rewards.chunks_exact_mut(rows).zip(terminated.chunks_exact_mut(rows)).zip(truncated.chunks_exact_mut(rows)))
+                .try_for_each(one),
+            workers => {
+                let mut work = move || {
+                    tasks
+                        .par_iter_mut()
+                        .enumerate()
+                        .zip(obs.par_chunks_exact_mut(rows * obs_len))
+                        .zip(info.par_chunks_exact_mut(rows * INFO_LEN))
+                        .zip(terms.par_chunks_exact_mut(rows * TERMS_LEN))
+                        .zip(rewards.par_chunks_exact_mut(rows).zip(terminated.par_chunks_exact_mut(rows)).zip(truncated.par_chunks_exact_mut(rows)))
+                        .with_min_len(MIN_CHUNK)
+                        .try_for_each(one)
+                };
+                match workers {
+                    Workers::Pool(pool) => pool.install(work),
+                    _ => work(),
+                }
+            }
         }
     }
 }

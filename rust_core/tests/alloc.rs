@@ -39,6 +39,8 @@ fn stepping_allocates_nothing() {
     // stepped again (no reset is requested in the measured window).
     let n = 16;
     let seeds: Vec<u64> = (0..n as u64).collect();
+    // One thread: the batch steps on this thread, so what is counted is the project's code
+    // alone (a pool's scheduler may allocate now and then for its own queues under load).
     let mut batch = Batch::uniform(&cfg(), &seeds, 1).unwrap();
     let mut buf = BatchBuffers::for_batch(&batch);
     let actions = vec![0.0; 2 * n];

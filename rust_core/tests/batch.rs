@@ -81,7 +81,7 @@ fn batch_matches_single_envs_for_any_thread_count() {
     }
     assert!(reset_count.iter().any(|&c| c > 0), "the run must exercise autoreset");
 
-    for threads in [1, 2, 3] {
+    for threads in [0, 1, 2, 3] {
         let mut batch = Batch::new(&cfgs, &seeds, threads).unwrap();
         let mut buf = BatchBuffers::for_batch(&batch);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
