@@ -1,7 +1,8 @@
 """Evaluates policies on a fixed, documented set of held-out episodes, the same for every policy.
 
     python baselines/evaluate.py --policies smc idm pd random runs/sac/model.zip --out results/eval
-    python baselines/evaluate.py --env carfollow/Traffic-v0 --policies smc idm pd recorded --out results/traffic
+    python baselines/evaluate.py --env carfollow/Traffic-v0 --policies smc idm pd recorded \
+        'ppo=runs/ppo/seed*/model.zip' --out results/traffic
 
 Episodes: ``carfollow/Random-v0`` reset with seeds ``SEED0 .. SEED0 + N - 1`` (SEED0 = 10000,
 N = ``--episodes``, default 50; training never resets with these seeds), plus the paper's two
@@ -31,15 +32,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import carfollow
+from carfollow.benchmark import parse_policies
 from carfollow.env import merge_sections
-from carfollow.evaluation import METRICS, RECORDED, SEED0, TASKS, rollouts, summarize
+from carfollow.evaluation import METRICS, SEED0, TASKS, rollouts, summarize
 
 
-def run(spec: str, scenario: str, seeds: list[int], sections: dict[str, Any] | None = None) -> dict[str, float]:
-    """One episode per seed of ``scenario``, in parallel in the native vector env; the metrics'
-    means (``carfollow.evaluation.summarize``)."""
-    return summarize(rollouts(spec, [scenario] * len(seeds), seeds, sections))
+def run(specs: list[str], scenario: str, seeds: list[int], sections: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One episode per seed of ``scenario`` for each run of a policy, in parallel in the native
+    vector env; the metrics' means over all runs' episodes (``carfollow.evaluation.summarize``)."""
+    return summarize([e for spec in specs for e in rollouts(spec, [scenario] * len(seeds), seeds, sections)])
 
 
 def tasks(
@@ -52,12 +53,6 @@ def tasks(
     registered = dict(gym.spec(env_id).kwargs)
     scenario = registered.pop("scenario")
     return {f"{env_id.split('/')[-1]} (held out)": (scenario, seeds, merge_sections(registered, env_kwargs))}
-
-
-def label(spec: str) -> str:
-    if spec in carfollow.policies.POLICIES or spec == RECORDED:
-        return spec
-    return Path(spec).parent.name or Path(spec).stem
 
 
 def markdown(results: dict[str, dict[str, dict[str, float]]]) -> str:
@@ -106,7 +101,8 @@ def plot(results: dict[str, dict[str, dict[str, float]]], path: Path) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"], help="names or model paths")
+    p.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"],
+                   help="smc, idm, pd, random, recorded, PATH.zip, or 'LABEL=GLOB' (runs pooled)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
     p.add_argument("--env", help="play this id's episodes (seeds from 10000) instead of Random-v0 and the maneuvers")
     p.add_argument("--env-kwargs", default="{}", help="JSON configuration sections merged over the env's")
@@ -114,9 +110,9 @@ def main() -> None:
     args = p.parse_args()
     todo = tasks(args.env, json.loads(args.env_kwargs), args.episodes)
     results: dict[str, dict[str, dict[str, float]]] = {}
-    for spec in args.policies:
-        results[label(spec)] = {task: run(spec, sc, s, sections) for task, (sc, s, sections) in todo.items()}
-        print(f"evaluated {label(spec)}")
+    for name, runs in parse_policies(args.policies).items():
+        results[name] = {task: run(runs, sc, s, sections) for task, (sc, s, sections) in todo.items()}
+        print(f"evaluated {name} ({len(runs)} run{'s' if len(runs) > 1 else ''})")
     args.out.mkdir(parents=True, exist_ok=True)
     md = markdown(results)
     (args.out / "evaluation.md").write_text(md)

@@ -157,7 +157,7 @@ def reference_return(env_id: str, env_kwargs: dict[str, Any], episodes: int) -> 
     observation (returns are per second of driving, so they compare)."""
     scenario = gym.spec(env_id).kwargs["scenario"]
     world = {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")}
-    return evaluate.run("smc", scenario, [EVAL_SEED + i for i in range(episodes)], world)["return"]
+    return evaluate.run(["smc"], scenario, [EVAL_SEED + i for i in range(episodes)], world)["return"]
 
 
 def learning_curve(out: Path, reference: float | None = None) -> None:

@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
-from carfollow.evaluation import SEED0, rollouts, summarize
+from carfollow.evaluation import RECORDED, SEED0, rollouts, summarize
 from carfollow.policies import POLICIES, load_model
 
 __all__ = [
@@ -178,9 +178,10 @@ def episodes(n: int) -> tuple[list[str], list[int]]:
 
 
 def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
-    """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``random``, a model
-    ``PATH.zip`` (labelled by its directory), or ``LABEL=GLOB`` for several runs of one policy
-    (e.g. ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the shell leaves the glob to us)."""
+    """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``random``,
+    ``recorded`` (the trajectory file's own follower, on recorded leaders), a model ``PATH.zip``
+    (labelled by its directory), or ``LABEL=GLOB`` for several runs of one policy (e.g.
+    ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the shell leaves the glob to us)."""
     out: dict[str, list[str]] = {}
     for spec in specs:
         label, sep, pattern = spec.partition("=")
@@ -188,13 +189,13 @@ def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
             runs = sorted(glob.glob(pattern))
             if not runs:
                 raise ConfigError(f"policy {label!r}: no model matches {pattern!r}")
-        elif spec in POLICIES:
+        elif spec in POLICIES or spec == RECORDED:
             runs = [spec]
         elif spec.endswith(".zip"):
             label, runs = Path(spec).parent.name or Path(spec).stem, [spec]
         else:
             raise ConfigError(
-                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, a path to a .zip model, or LABEL=GLOB"
+                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, {RECORDED}, a path to a .zip model, or LABEL=GLOB"
             )
         if label in out:
             raise ConfigError(f"policy label {label!r} given twice")
