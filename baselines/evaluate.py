@@ -29,12 +29,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from carfollow.benchmark import parse_policies
 from carfollow.env import merge_sections
 from carfollow.evaluation import METRICS, SEED0, TASKS, rollouts, summarize
+from carfollow.registration import env_sections
 
 
 def run(specs: list[str], scenario: str, seeds: list[int], sections: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -50,8 +50,7 @@ def tasks(
     seeds = list(range(SEED0, SEED0 + episodes))
     if env_id is None:
         return {label: (sc, seeds if sc == "random" else [0], env_kwargs) for label, sc in TASKS.items()}
-    registered = dict(gym.spec(env_id).kwargs)
-    scenario = registered.pop("scenario")
+    scenario, registered = env_sections(env_id)
     return {f"{env_id.split('/')[-1]} (held out)": (scenario, seeds, merge_sections(registered, env_kwargs))}
 
 

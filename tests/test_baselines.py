@@ -82,6 +82,12 @@ def test_every_algorithm_trains_and_the_evaluation_loads_the_models(tmp_path: Pa
     assert (tmp_path / "eval" / "evaluation.png").exists()
     results = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
     assert results["smc"]["LaneChange-v0"]["collisions"] == 0
+    # A platoon id: the agent's follower is scored, the reference drives the others.
+    r = _script("evaluate.py", "--env", "carfollow/Platoon-v0", "--policies", "smc", models[0], "--episodes", "1",
+                "--out", str(tmp_path / "platoon"))  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    platoon = json.loads((tmp_path / "platoon" / "evaluation.json").read_text())
+    assert platoon["smc"]["Platoon-v0 (held out)"]["episodes"] == 1 and "ppo" in platoon
     # A saved model also runs through `carfollow simulate`, on the env it was trained with (20 Hz).
     csv_out = tmp_path / "ppo.csv"
     assert (

@@ -12,7 +12,7 @@ import pytest
 
 import carfollow
 from carfollow import benchmark
-from carfollow.evaluation import SERIES, episode_metrics, rollouts, summarize
+from carfollow.evaluation import ANOTHER_VEHICLE, SERIES, episode_metrics, rollouts, summarize
 
 REQUIRED = ["nominal", "noisy_sensors", "sensor_delay", "actuator_lag", "heavy_vehicle", "model_mismatch",
             "wet", "snow", "ice", "all_combined"]  # fmt: skip
@@ -46,8 +46,11 @@ def test_the_suite_names_every_condition_and_is_versioned() -> None:
     for name, c in benchmark.CONDITIONS.items():
         carfollow.validate_config(dict(c.sections))  # every condition is a valid configuration
         assert c.description, name
-    scenarios, seeds = benchmark.episodes(3)
+    scenarios, seeds, base = benchmark.episodes(3)
     assert scenarios == ["random"] * 3 + ["lane_change", "stop_and_go"] and seeds == [10000, 10001, 10002, 0, 0]
+    assert base == {}
+    with pytest.raises(carfollow.ConfigError, match="allowed: carfollow/LaneChange-v0"):
+        benchmark.episodes(3, "carfollow/Ring-v0")
     with pytest.raises(carfollow.ConfigError, match="unknown conditions"):
         benchmark.run({"smc": ["smc"]}, ["nominal", "fog"], 1, progress=False)
     with pytest.raises(carfollow.ConfigError, match="allowed: smc, idm, pd, random"):
@@ -57,7 +60,7 @@ def test_the_suite_names_every_condition_and_is_versioned() -> None:
 
 
 def test_conditions_change_the_world_the_policies_play_in() -> None:
-    scenarios, seeds = benchmark.episodes(2)
+    scenarios, seeds, _ = benchmark.episodes(2)
     nominal = summarize(rollouts("smc", scenarios, seeds, benchmark.CONDITIONS["nominal"].sections))
     ice = rollouts("smc", scenarios, seeds, benchmark.CONDITIONS["ice"].sections)
     # On ice nothing brakes or accelerates beyond the road's grip plus rolling resistance and drag.
@@ -110,3 +113,43 @@ def test_several_runs_of_a_policy_aggregate_with_confidence_intervals(tmp_path: 
     assert iv["mean"] == pytest.approx(m["score"]) and len(m["score_per_run"]) == 2
     assert "interval" not in data["results"]["smc"]["nominal"]
     assert "IQM" in benchmark.markdown(data)
+
+
+def test_the_benchmark_scores_the_agent_of_a_platoon_in_every_condition() -> None:
+    # Platoon-v0's episodes: the agent's follower (2nd of 4) is scored, the reference
+    # controllers drive the others, and the condition's world applies to every car.
+    scenarios, seeds, base = benchmark.episodes(2, "carfollow/Platoon-v0")
+    assert scenarios == ["random"] * 2 and seeds == [10000, 10001]
+    assert base == {"platoon": {"followers": 4, "agent_index": 2, "string_weight": 0.5}}
+    data = benchmark.run({"smc": ["smc"]}, ["nominal", "ice"], 2, progress=False, env_id="carfollow/Platoon-v0")
+    nominal, ice = (data["results"]["smc"][c] for c in ("nominal", "ice"))
+    assert nominal["episodes"] == ice["episodes"] == 2
+    assert ice["max_abs_accel"] < 0.1 * 9.81 + 0.4 < nominal["max_abs_accel"]
+    # The same episodes as the env a user makes, stepped by the same controller.
+    env = carfollow.make("carfollow/Platoon-v0")
+    policy = carfollow.SlidingModePolicy(env)
+    obs, _ = env.reset(seed=10000)
+    total, done, state = 0.0, False, None
+    while not done:
+        action, state = policy.predict(obs, state=state, deterministic=True)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        total, done = total + float(reward), terminated or truncated
+    first = rollouts("smc", ["random"], [10000], base)[0]
+    assert first["return"] == pytest.approx(total, abs=1e-9)
+    assert "Platoon-v0 seeds 10000-10001." in benchmark.markdown(data)
+
+
+class _FullBrake:
+    def predict(self, obs: np.ndarray, state: object = None, deterministic: bool = True) -> tuple[np.ndarray, None]:
+        return np.tile(np.array([-1.0, 0.0], np.float32), (len(obs), 1)), None
+
+
+def test_a_failure_the_agent_causes_behind_it_counts_against_it() -> None:
+    # The agent leads the string and stops dead; the headway PD behind it, at 0.3 s, runs into
+    # it. The agent's own car never fails, but its episode is a failure.
+    scenario, sections = carfollow.registration.env_sections("carfollow/Platoon-v0")
+    sections["platoon"].update(followers=2, agent_index=1, controller="pd")
+    sections["spacing"] = {"time_headway": 0.3}
+    (episode,) = rollouts("smc", [scenario], [10000], sections, policy=_FullBrake())
+    assert episode["termination_reason"] == ANOTHER_VEHICLE
+    assert summarize([episode])["failures"] == 1

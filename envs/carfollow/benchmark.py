@@ -34,6 +34,7 @@ from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
 from carfollow.evaluation import RECORDED, SEED0, rollouts, summarize
 from carfollow.policies import POLICIES, load_model
+from carfollow.registration import env_sections
 
 __all__ = [
     "CONDITIONS",
@@ -168,13 +169,24 @@ DOMAIN_RANDOMIZATION: dict[str, Any] = {
 
 #: The paper's maneuvers played in every condition beside the random episodes.
 MANEUVERS = ("lane_change", "stop_and_go")
+#: The env whose episodes the suite plays unless told otherwise.
+DEFAULT_ENV = "carfollow/Random-v0"
 
 
-def episodes(n: int) -> tuple[list[str], list[int]]:
-    """The held-out episode set: ``n`` Random-v0 seeds from ``SEED0`` and both maneuvers."""
+def episodes(n: int, env_id: str = DEFAULT_ENV) -> tuple[list[str], list[int], dict[str, Any]]:
+    """The held-out episode set and the configuration sections it runs in: ``n`` Random-v0
+    seeds from ``SEED0`` and both maneuvers; for another env id, ``n`` of its episodes from
+    ``SEED0``."""
     if n < 1:
         raise ConfigError(f"episodes = {n}; allowed: an integer >= 1")
-    return ["random"] * n + list(MANEUVERS), [SEED0 + i for i in range(n)] + [0] * len(MANEUVERS)
+    seeds = [SEED0 + i for i in range(n)]
+    if env_id == DEFAULT_ENV:
+        return ["random"] * n + list(MANEUVERS), seeds + [0] * len(MANEUVERS), {}
+    try:
+        scenario, sections = env_sections(env_id)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return [scenario] * n, seeds, sections
 
 
 def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
@@ -248,14 +260,16 @@ def run(
     conditions: Sequence[str] | None = None,
     n_episodes: int = 20,
     progress: bool = True,
+    env_id: str = DEFAULT_ENV,
 ) -> dict[str, Any]:
-    """Plays every run of every policy in every condition on the held-out episodes; returns the
-    leaderboard's data (``write`` renders it)."""
+    """Plays every run of every policy in every condition on the held-out episodes (of
+    ``env_id``: Random-v0's and the maneuvers by default; a platoon id scores its agent's
+    follower); returns the leaderboard's data (``write`` renders it)."""
     names = list(CONDITIONS) if conditions is None else list(conditions)
     unknown = [c for c in names if c not in CONDITIONS]
     if unknown:
         raise ConfigError(f"unknown conditions {unknown}; allowed: {', '.join(CONDITIONS)}")
-    scenarios, seeds = episodes(n_episodes)
+    scenarios, seeds, base = episodes(n_episodes, env_id)
     t0 = time.perf_counter()
     results: dict[str, dict[str, Any]] = {}
     total = sum(len(r) for r in policies.values()) * len(names)
@@ -266,13 +280,18 @@ def run(
                 model = None if spec in POLICIES else load_model(spec)
                 for c in names:
                     bar.set_postfix_str(f"{label} / {c}")
-                    eps = rollouts(spec, scenarios, seeds, CONDITIONS[c].sections, policy=model)
+                    world = merge_sections(base, dict(CONDITIONS[c].sections))
+                    eps = rollouts(spec, scenarios, seeds, world, policy=model)
                     per_condition[c].append(eps)
                     bar.update()
             results[label] = {c: _aggregate(r) for c, r in per_condition.items()}
     return {
         "suite_version": SUITE_VERSION,
-        "episodes": {"random_seeds": [SEED0, SEED0 + n_episodes - 1], "maneuvers": list(MANEUVERS)},
+        "episodes": {
+            "env": env_id,
+            "seeds": [SEED0, SEED0 + n_episodes - 1],
+            "maneuvers": list(MANEUVERS) if env_id == DEFAULT_ENV else [],
+        },
         "conditions": {
             c: {"description": CONDITIONS[c].description, "sections": CONDITIONS[c].sections} for c in names
         },
@@ -292,14 +311,15 @@ def _cell(m: Mapping[str, Any]) -> str:
 def markdown(data: Mapping[str, Any]) -> str:
     """The leaderboard: score and failures per policy and condition, then each condition's
     metrics."""
-    res, conds = data["results"], list(data["conditions"])
+    res, conds, eps = data["results"], list(data["conditions"]), data["episodes"]
+    maneuvers = " and both of the paper's maneuvers" if eps["maneuvers"] else ""
     n_eps = next(iter(next(iter(res.values())).values()))["episodes"]
     head = "| policy | " + " | ".join(conds) + " |\n|---|" + "---:|" * len(conds)
     lines = [
         f"# carfollow benchmark, suite v{data['suite_version']}",
         "",
-        f"Episodes per condition and run: Random-v0 seeds {data['episodes']['random_seeds'][0]}-"
-        f"{data['episodes']['random_seeds'][1]} and both of the paper's maneuvers. Score: return per second of "
+        f"Episodes per condition and run: {eps['env'].split('/')[-1]} seeds {eps['seeds'][0]}-{eps['seeds'][1]}"
+        f"{maneuvers}. Score: return per second of "
         "episode in percent (100: every second driven without cost), mean over episodes; for several runs, the "
         "mean (IQM [95% bootstrap CI over runs]).",
         "",

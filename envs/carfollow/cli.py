@@ -147,7 +147,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise carfollow.ConfigError("--out is required (the directory for the leaderboard)")
-    data = benchmark.run(benchmark.parse_policies(args.policies), args.conditions, args.episodes, not args.quiet)
+    policies = benchmark.parse_policies(args.policies)
+    data = benchmark.run(policies, args.conditions, args.episodes, not args.quiet, args.env)
     paths = benchmark.write(data, args.out)
     md = paths[1].read_text()
     print(md[: md.index("## Failures")].rstrip())
@@ -245,6 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"],
                    help="smc, idm, pd, random, PATH.zip, or 'LABEL=GLOB' for several runs of one policy")  # fmt: skip
     b.add_argument("--episodes", type=int, default=20, help="held-out Random-v0 episodes per condition (default 20)")
+    b.add_argument("--env", default="carfollow/Random-v0", choices=list(carfollow.ENV_IDS),
+                   help="play this id's episodes (Random-v0's also plays both maneuvers; a platoon id scores "
+                        "the agent's follower)")  # fmt: skip
     b.add_argument("--conditions", nargs="+", metavar="NAME", help="a subset of the suite (default: all)")
     b.add_argument("--out", type=Path, help="output directory")
     b.add_argument("--list", action="store_true", help="list the conditions and exit")

@@ -20,6 +20,7 @@ from carfollow.policies import make_policy, model_env_kwargs
 from carfollow.vector import CarFollowVectorEnv
 
 __all__ = [
+    "ANOTHER_VEHICLE",
     "METRICS",
     "RECORDED",
     "SEED0",
@@ -140,6 +141,11 @@ def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
+#: The failure of an episode that another car of the platoon ended (a collision behind the
+#: agent's car, a follower off the road), counted among the agent's failures.
+ANOTHER_VEHICLE = "another_vehicle"
+
+
 def agent_kwargs(spec: str) -> dict[str, Any]:
     """What a policy brings to the env it is scored in: a saved model its control rate and
     observation mode (from its ``model.json``); the built-in controllers nothing (the defaults).
@@ -185,6 +191,9 @@ def rollouts(
         ended = active & (terminated | truncated)
         for i in np.flatnonzero(ended):
             reasons[i] = info["termination_reason"][i]
+            if terminated[i] and reasons[i] is None:
+                # In a platoon, another car's failure ended the episode for everyone.
+                reasons[i] = ANOTHER_VEHICLE
         ended_at[ended] = len(rewards)
         active &= ~ended
     cols = {k: np.stack(v) for k, v in series.items()}

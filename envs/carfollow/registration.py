@@ -8,7 +8,7 @@ import gymnasium as gym
 
 from carfollow import _core
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "env_sections", "register_envs"]
 
 #: id -> scenario
 ENV_IDS = {
@@ -27,7 +27,7 @@ KWARGS: dict[str, dict[str, Any]] = {
     # The traffic shipped with the package (SUMO and highway-env), in windows of 60 s.
     "carfollow/Traffic-v0": {"trajectory": {"file": "traffic", "window": 60.0}},
     # Mixed autonomy: the agent drives the 2nd of 4 followers; the others run the reference controller.
-    "carfollow/Platoon-v0": {"followers": 4, "agent_index": 2},
+    "carfollow/Platoon-v0": {"followers": 4, "agent_index": 2, "string_weight": 0.5},
 }
 
 #: ids whose env classes are not the pair's.
@@ -58,3 +58,14 @@ def register_envs() -> None:
             kwargs=kwargs,
             max_episode_steps=steps,
         )
+
+
+def env_sections(env_id: str) -> tuple[str, dict[str, Any]]:
+    """A registered id as the scenario and configuration sections of its env: what the
+    evaluation harness and the benchmark configure their vector envs with (a platoon id's
+    arguments go into its ``platoon`` section)."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env = {env_id!r}; allowed: {', '.join(ENV_IDS)}")
+    from carfollow.platoon import platoon_section
+
+    return ENV_IDS[env_id], platoon_section(KWARGS.get(env_id, {}))
