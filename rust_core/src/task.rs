@@ -204,6 +204,29 @@ fn nominal_vehicle(cfg: &Config, i: usize) -> Cow<'_, VehicleParams> {
     }
 }
 
+/// The reward terms of a control step of length `dt` that ended in `truth` (the step's jerk and
+/// steering rate beside it), with the penalty of `reason` if it ended the episode.
+fn reward_terms(cfg: &Config, truth: &Truth, reason: Option<TerminationReason>, jerk: f64, steering_rate: f64, dt: f64) -> RewardTerms {
+    let penalty = match reason {
+        None => 0.0,
+        Some(TerminationReason::Collision) => cfg.reward.collision_penalty,
+        Some(_) => cfg.reward.failure_penalty,
+    };
+    if reason == Some(TerminationReason::NonFinite) {
+        // Nothing of a non-finite state may leak into the reward.
+        return RewardTerms { penalty: -penalty, ..Default::default() };
+    }
+    let inputs = RewardInputs {
+        spacing_error: truth.gap() - cfg.spacing.desired_gap(truth.follower.vx),
+        lateral_offset: truth.rel.dyr,
+        relative_heading: truth.rel.psi_r,
+        accel: truth.accel,
+        jerk,
+        steering_rate,
+    };
+    cfg.reward.evaluate(&inputs, dt, penalty)
+}
+
 /// Sensor-noise seed for an episode seed (a different stream from the scenario's).
 fn noise_seed(seed: u64) -> u64 {
     mix(seed ^ 0x9E37_79B9_7F4A_7C15)
@@ -488,24 +511,7 @@ impl Task {
             }
             f.reason = termination(cfg, edges, truth, finite);
             terminated |= f.reason.is_some();
-            let penalty = match f.reason {
-                None => 0.0,
-                Some(TerminationReason::Collision) => cfg.reward.collision_penalty,
-                Some(_) => cfg.reward.failure_penalty,
-            };
-            let inputs = RewardInputs {
-                spacing_error: truth.gap() - cfg.spacing.desired_gap(truth.follower.vx),
-                lateral_offset: truth.rel.dyr,
-                relative_heading: truth.rel.psi_r,
-                accel: truth.accel,
-                jerk: f.jerk,
-                steering_rate: f.steering_rate,
-            };
-            f.terms = cfg.reward.evaluate(&inputs, dt, penalty);
-            if f.reason == Some(TerminationReason::NonFinite) {
-                // Nothing of a non-finite state may leak into the reward.
-                f.terms = RewardTerms { penalty: -penalty, ..Default::default() };
-            }
+            f.terms = reward_terms(cfg, truth, f.reason, f.jerk, f.steering_rate, dt);
         }
         if cfg.platoon.string_weight > 0.0 && finite {
             self.add_string_terms(dt);
@@ -618,20 +624,7 @@ impl Task {
             prev_accel = Some(truth.accel);
             if k > 0 {
                 replay.reason = termination(cfg, edges, &truth, true);
-                let penalty = match replay.reason {
-                    None => 0.0,
-                    Some(TerminationReason::Collision) => cfg.reward.collision_penalty,
-                    Some(_) => cfg.reward.failure_penalty,
-                };
-                let inputs = RewardInputs {
-                    spacing_error: truth.gap() - cfg.spacing.desired_gap(truth.follower.vx),
-                    lateral_offset: truth.rel.dyr,
-                    relative_heading: truth.rel.psi_r,
-                    accel: truth.accel,
-                    jerk,
-                    steering_rate: 0.0,
-                };
-                replay.rewards.push(cfg.reward.evaluate(&inputs, dt, penalty).total());
+                replay.rewards.push(reward_terms(cfg, &truth, replay.reason, jerk, 0.0, dt).total());
             }
             replay.rows.push(info_row(cfg, &truth, &unobserved, Command::default(), jerk, 0.0, replay.reason));
             if replay.reason.is_some() {
