@@ -31,6 +31,19 @@ class Vehicle:
     speed: np.ndarray | None = None
 
 
+def _samples(v: Vehicle, idx: np.ndarray) -> dict[str, object]:
+    """Vehicle ``v`` at its samples ``idx``: positions, and heading, speed and length where it
+    has them."""
+    out: dict[str, object] = {"x": v.x[idx].tolist(), "y": v.y[idx].tolist()}
+    if v.heading is not None:
+        out["heading"] = v.heading[idx].tolist()
+    if v.speed is not None:
+        out["speed"] = v.speed[idx].tolist()
+    if v.length is not None:
+        out["length"] = float(v.length)
+    return out
+
+
 def _runs(leaders: Sequence[str | None]) -> list[tuple[int, int, str]]:
     """``(start, stop, leader)`` of each run of the same leader."""
     out: list[tuple[int, int, str]] = []
@@ -86,28 +99,11 @@ def extract_pairs(
             if np.median(distance / np.maximum(speed, 1.0)) > MAX_TIME_GAP:
                 report.drop(f"not following (median time gap above {MAX_TIME_GAP:g} s)")
                 continue
-            tr: Track = {
-                "id": f"{prefix}{v.key}<{lead}@{int(span[0])}",
-                "t": (span / frame_rate).tolist(),
-                "x": leader.x[li].tolist(),
-                "y": leader.y[li].tolist(),
-            }
-            if leader.heading is not None:
-                tr["heading"] = leader.heading[li].tolist()
-            if leader.speed is not None:
-                tr["speed"] = leader.speed[li].tolist()
-            if leader.length is not None:
-                tr["length"] = float(leader.length)
+            tr: Track = {"id": f"{prefix}{v.key}<{lead}@{int(span[0])}", "t": (span / frame_rate).tolist()}
+            tr.update(_samples(leader, li))
             if lanes is not None:
                 tr["lanes"] = dict(lanes)
-            f: dict[str, object] = {"x": v.x[fi].tolist(), "y": v.y[fi].tolist()}
-            if v.heading is not None:
-                f["heading"] = v.heading[fi].tolist()
-            if v.speed is not None:
-                f["speed"] = v.speed[fi].tolist()
-            if v.length is not None:
-                f["length"] = float(v.length)
-            tr["follower"] = f
+            tr["follower"] = _samples(v, fi)
             tracks.append(tr)
             report.kept += 1
     return tracks
