@@ -182,10 +182,7 @@ def episodes(n: int, env_id: str = DEFAULT_ENV) -> tuple[list[str], list[int], d
     seeds = [SEED0 + i for i in range(n)]
     if env_id == DEFAULT_ENV:
         return ["random"] * n + list(MANEUVERS), seeds + [0] * len(MANEUVERS), {}
-    try:
-        scenario, sections = env_sections(env_id)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+    scenario, sections = env_sections(env_id)
     return [scenario] * n, seeds, sections
 
 

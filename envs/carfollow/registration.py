@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 
 from carfollow import _core
+from carfollow.errors import ConfigError
 
 __all__ = ["ENV_IDS", "env_sections", "register_envs"]
 
@@ -65,7 +66,7 @@ def env_sections(env_id: str) -> tuple[str, dict[str, Any]]:
     evaluation harness and the benchmark configure their vector envs with (a platoon id's
     arguments go into its ``platoon`` section)."""
     if env_id not in ENV_IDS:
-        raise ValueError(f"env = {env_id!r}; allowed: {', '.join(ENV_IDS)}")
+        raise ConfigError(f"env = {env_id!r}; allowed: {', '.join(ENV_IDS)}")
     from carfollow.platoon import platoon_section
 
     return ENV_IDS[env_id], platoon_section(KWARGS.get(env_id, {}))
