@@ -18,8 +18,9 @@ Metrics per policy and task (mean over episodes; ``carfollow.evaluation``): retu
 rms [m]; max |accel| [m/s^2]; jerk rms [m/s^3]; min time-to-collision over all episodes [s] (0 if
 any collided); collisions and other failures (counts); lateral-offset rms [m]; steering total
 variation per second [rad/s] (chattering); the dxr' observer's rms error after 3 s [m/s] and the
-fraction of that time with all observers converged. Writes ``evaluation.md``, ``evaluation.json`` and
-``evaluation.png`` into ``--out``.
+fraction of that time with all observers converged. ``--ray ADDRESS`` plays each (run, task) as
+a Ray task on that cluster (``local`` starts one on this machine): the same numbers. Writes
+``evaluation.md``, ``evaluation.json`` and ``evaluation.png`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -31,16 +32,31 @@ from typing import Any
 
 import numpy as np
 
+from carfollow import cluster
 from carfollow.benchmark import parse_policies
 from carfollow.env import merge_sections
-from carfollow.evaluation import METRICS, SEED0, TASKS, rollouts, summarize
+from carfollow.evaluation import METRICS, SEED0, TASKS, summarize
 from carfollow.registration import env_sections
 
 
 def run(specs: list[str], scenario: str, seeds: list[int], sections: dict[str, Any] | None = None) -> dict[str, Any]:
     """One episode per seed of ``scenario`` for each run of a policy, in parallel in the native
     vector env; the metrics' means over all runs' episodes (``carfollow.evaluation.summarize``)."""
-    return summarize([e for spec in specs for e in rollouts(spec, [scenario] * len(seeds), seeds, sections)])
+    return evaluate({"": specs}, {"": (scenario, seeds, sections or {})})[""][""]
+
+
+def evaluate(
+    policies: dict[str, list[str]], todo: dict[str, tuple[str, list[int], dict[str, Any]]], address: str | None = None
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """label -> task -> the summary over the label's runs' episodes; with ``address``, every
+    (run, task) a Ray task on that cluster (``carfollow.cluster``), giving the same numbers."""
+    cells = [(label, spec, task) for label, runs in policies.items() for spec in runs for task in todo]
+    jobs = [(spec, [todo[t][0]] * len(todo[t][1]), todo[t][1], todo[t][2]) for _, spec, t in cells]
+    played = cluster.play(jobs, address)
+    out: dict[str, dict[str, list[dict[str, Any]]]] = {label: {t: [] for t in todo} for label in policies}
+    for (label, _, task), eps in zip(cells, played, strict=True):
+        out[label][task] += eps
+    return {label: {t: summarize(eps) for t, eps in by_task.items()} for label, by_task in out.items()}
 
 
 def tasks(
@@ -106,11 +122,12 @@ def main() -> None:
     p.add_argument("--env", help="play this id's episodes (seeds from 10000) instead of Random-v0 and the maneuvers")
     p.add_argument("--env-kwargs", default="{}", help="JSON configuration sections merged over the env's")
     p.add_argument("--out", type=Path, default=Path("results/eval"))
+    p.add_argument("--ray", metavar="ADDRESS", help="play the episodes as Ray tasks: local, auto or ray://HOST:PORT")
     args = p.parse_args()
     todo = tasks(args.env, json.loads(args.env_kwargs), args.episodes)
-    results: dict[str, dict[str, dict[str, float]]] = {}
-    for name, runs in parse_policies(args.policies).items():
-        results[name] = {task: run(runs, sc, s, sections) for task, (sc, s, sections) in todo.items()}
+    policies = parse_policies(args.policies)
+    results = evaluate(policies, todo, args.ray)
+    for name, runs in policies.items():
         print(f"evaluated {name} ({len(runs)} run{'s' if len(runs) > 1 else ''})")
     args.out.mkdir(parents=True, exist_ok=True)
     md = markdown(results)

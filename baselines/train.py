@@ -20,7 +20,7 @@ A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` 
 configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
 ``hyperparameters`` (merged over the defaults); ``--domain-randomization`` merges the ranges that
 span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
-``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML).
+``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import evaluate  # the sibling script: one way of running episodes and scoring them
-import gymnasium as gym
 import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
@@ -44,6 +43,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 import carfollow
 from carfollow.benchmark import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
+from carfollow.registration import env_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
 
 ALGOS = {"ppo": PPO, "sac": SAC, "td3": TD3}
@@ -119,6 +119,18 @@ class FixedSeeds(VecEnvWrapper):
         return self.venv.step_wait()
 
 
+def parse_value(text: str) -> Any:
+    """A command-line value as YAML reads it, except that numbers in exponent notation are
+    numbers (YAML 1.1, which PyYAML reads, takes ``1e-4`` for a string)."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    return value
+
+
 def settings(args: argparse.Namespace) -> dict[str, Any]:
     """The run's settings: defaults, then the YAML file, then the command line."""
     file: dict[str, Any] = yaml.safe_load(args.config.read_text()) if args.config else {}
@@ -139,7 +151,7 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
         key, _, value = item.partition("=")
         if not key or not _:
             raise SystemExit(f"--set takes KEY=VALUE, got {item!r}")
-        s["hyperparameters"][key] = yaml.safe_load(value)
+        s["hyperparameters"][key] = parse_value(value)
     return s
 
 
@@ -155,8 +167,8 @@ def reference_return(env_id: str, env_kwargs: dict[str, Any], episodes: int) -> 
     """The sliding-mode reference's mean return on the evaluation episodes: the same world
     (the env kwargs' sections, randomisation included), at its own default rate and
     observation (returns are per second of driving, so they compare)."""
-    scenario = gym.spec(env_id).kwargs["scenario"]
-    world = {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")}
+    scenario, registered = env_sections(env_id)
+    world = merge_sections(registered, {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")})
     return evaluate.run(["smc"], scenario, [EVAL_SEED + i for i in range(episodes)], world)["return"]
 
 

@@ -30,10 +30,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from carfollow import cluster
 from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
-from carfollow.evaluation import RECORDED, SEED0, rollouts, summarize
-from carfollow.policies import POLICIES, load_model
+from carfollow.evaluation import RECORDED, SEED0, summarize
+from carfollow.policies import POLICIES, is_model
 from carfollow.registration import env_sections
 
 __all__ = [
@@ -188,9 +189,10 @@ def episodes(n: int, env_id: str = DEFAULT_ENV) -> tuple[list[str], list[int], d
 
 def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
     """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``random``,
-    ``recorded`` (the trajectory file's own follower, on recorded leaders), a model ``PATH.zip``
-    (labelled by its directory), or ``LABEL=GLOB`` for several runs of one policy (e.g.
-    ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the shell leaves the glob to us)."""
+    ``recorded`` (the trajectory file's own follower, on recorded leaders), a saved model
+    (SB3's ``PATH.zip``, RLlib's ``PATH.rllib``; labelled by its directory), or ``LABEL=GLOB``
+    for several runs of one policy (e.g. ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the
+    shell leaves the glob to us)."""
     out: dict[str, list[str]] = {}
     for spec in specs:
         label, sep, pattern = spec.partition("=")
@@ -200,11 +202,13 @@ def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
                 raise ConfigError(f"policy {label!r}: no model matches {pattern!r}")
         elif spec in POLICIES or spec == RECORDED:
             runs = [spec]
-        elif spec.endswith(".zip"):
-            label, runs = Path(spec).parent.name or Path(spec).stem, [spec]
+        elif is_model(spec):
+            path = Path(spec.rstrip("/"))
+            label, runs = path.parent.name or path.stem, [spec]
         else:
             raise ConfigError(
-                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, {RECORDED}, a path to a .zip model, or LABEL=GLOB"
+                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, {RECORDED}, a path to a saved model "
+                "(.zip or .rllib), or LABEL=GLOB"
             )
         if label in out:
             raise ConfigError(f"policy label {label!r} given twice")
@@ -258,30 +262,34 @@ def run(
     n_episodes: int = 20,
     progress: bool = True,
     env_id: str = DEFAULT_ENV,
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Plays every run of every policy in every condition on the held-out episodes (of
     ``env_id``: Random-v0's and the maneuvers by default; a platoon id scores its agent's
-    follower); returns the leaderboard's data (``write`` renders it)."""
+    follower); returns the leaderboard's data (``write`` renders it). With ``address``, the
+    (run, condition) jobs are Ray tasks on that cluster (``carfollow.cluster``): the same
+    numbers."""
     names = list(CONDITIONS) if conditions is None else list(conditions)
     unknown = [c for c in names if c not in CONDITIONS]
     if unknown:
         raise ConfigError(f"unknown conditions {unknown}; allowed: {', '.join(CONDITIONS)}")
     scenarios, seeds, base = episodes(n_episodes, env_id)
     t0 = time.perf_counter()
-    results: dict[str, dict[str, Any]] = {}
-    total = sum(len(r) for r in policies.values()) * len(names)
-    with tqdm(total=total, desc="benchmark", unit="run", disable=not progress) as bar:
-        for label, runs in policies.items():
-            per_condition: dict[str, list[list[dict[str, Any]]]] = {c: [] for c in names}
-            for spec in runs:
-                model = None if spec in POLICIES else load_model(spec)
-                for c in names:
-                    bar.set_postfix_str(f"{label} / {c}")
-                    world = merge_sections(base, dict(CONDITIONS[c].sections))
-                    eps = rollouts(spec, scenarios, seeds, world, policy=model)
-                    per_condition[c].append(eps)
-                    bar.update()
-            results[label] = {c: _aggregate(r) for c, r in per_condition.items()}
+    cells = [(label, spec, c) for label, runs in policies.items() for spec in runs for c in names]
+    jobs = [(spec, scenarios, seeds, merge_sections(base, dict(CONDITIONS[c].sections))) for _, spec, c in cells]
+    with tqdm(total=len(jobs), desc="benchmark", unit="run", disable=not progress) as bar:
+
+        def done(i: int) -> None:
+            bar.set_postfix_str(f"{cells[i][0]} / {cells[i][2]}")
+            bar.update()
+
+        played = cluster.play(jobs, address, done)
+    per_condition: dict[str, dict[str, list[list[dict[str, Any]]]]] = {
+        label: {c: [] for c in names} for label in policies
+    }
+    for (label, _, c), eps in zip(cells, played, strict=True):
+        per_condition[label][c].append(eps)
+    results = {label: {c: _aggregate(r) for c, r in by_c.items()} for label, by_c in per_condition.items()}
     return {
         "suite_version": SUITE_VERSION,
         "episodes": {

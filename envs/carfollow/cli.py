@@ -6,15 +6,15 @@ carfollow reproduce --out DIR
     paper, the measured value, pass/fail) and the time series as CSV. Exits 1 if a bound
     fails.
 
-carfollow simulate --env ID --policy smc|idm|pd|random|PATH.zip --seed N --out FILE
+carfollow simulate --env ID --policy smc|idm|pd|random|PATH.zip|PATH.rllib --seed N --out FILE
     Runs one episode of a policy and writes its time series as CSV.
 
-carfollow benchmark --policies smc idm pd random PATH.zip 'LABEL=GLOB' ... [--episodes N]
-                    [--conditions NAME ...] --out DIR
+carfollow benchmark --policies smc idm pd random PATH.zip PATH.rllib 'LABEL=GLOB' ... [--episodes N]
+                    [--conditions NAME ...] [--ray ADDRESS] --out DIR
     Plays every policy in every condition of the benchmark suite (nominal, noisy_sensors,
     sensor_delay, actuator_lag, heavy_vehicle, model_mismatch, wet, snow, ice, all_combined)
     on the same held-out episodes; writes leaderboard.md, leaderboard.json and heat maps of
-    the score and of the failure rate.
+    the score and of the failure rate. --ray spreads the runs over a Ray cluster's CPUs.
 
 carfollow import-trajectories --format highd|ngsim|sumo-fcd IN ... --out FILE [--min-duration S]
     Converts highD recordings (XX_tracks.csv beside its meta files), NGSIM trajectory files or
@@ -148,7 +148,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if args.out is None:
         raise carfollow.ConfigError("--out is required (the directory for the leaderboard)")
     policies = benchmark.parse_policies(args.policies)
-    data = benchmark.run(policies, args.conditions, args.episodes, not args.quiet, args.env)
+    data = benchmark.run(policies, args.conditions, args.episodes, not args.quiet, args.env, args.ray)
     paths = benchmark.write(data, args.out)
     md = paths[1].read_text()
     print(md[: md.index("## Failures")].rstrip())
@@ -237,20 +237,26 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(run=_cmd_reproduce)
     s = sub.add_parser("simulate", help="run one episode of a policy and write its time series")
     s.add_argument("--env", default="carfollow/Random-v0", choices=list(carfollow.ENV_IDS), help="environment id")
-    s.add_argument("--policy", default="smc", help="smc, idm, pd, random, or a saved model PATH.zip")
+    s.add_argument(
+        "--policy", default="smc", help="smc, idm, pd, random, or a saved model (PATH.zip of SB3, PATH.rllib of RLlib)"
+    )
     s.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
     s.add_argument("--out", type=Path, required=True, help="CSV file to write")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(run=_cmd_simulate)
     b = sub.add_parser("benchmark", help="rank policies across the robustness conditions: leaderboard and heat maps")
     b.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"],
-                   help="smc, idm, pd, random, PATH.zip, or 'LABEL=GLOB' for several runs of one policy")  # fmt: skip
+                   help="smc, idm, pd, random, PATH.zip, PATH.rllib, or 'LABEL=GLOB' for several runs of one "
+                        "policy")  # fmt: skip
     b.add_argument("--episodes", type=int, default=20, help="held-out Random-v0 episodes per condition (default 20)")
     b.add_argument("--env", default="carfollow/Random-v0", choices=list(carfollow.ENV_IDS),
                    help="play this id's episodes (Random-v0's also plays both maneuvers; a platoon id scores "
                         "the agent's follower)")  # fmt: skip
     b.add_argument("--conditions", nargs="+", metavar="NAME", help="a subset of the suite (default: all)")
     b.add_argument("--out", type=Path, help="output directory")
+    b.add_argument("--ray", metavar="ADDRESS",
+                   help="play the runs as Ray tasks on a cluster: local, auto or ray://HOST:PORT (the same "
+                        "numbers)")  # fmt: skip
     b.add_argument("--list", action="store_true", help="list the conditions and exit")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(run=_cmd_benchmark)

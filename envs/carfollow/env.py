@@ -24,6 +24,8 @@ __all__ = [
     "episode_seed",
     "episode_steps",
     "make",
+    "make_kwargs",
+    "make_vec",
     "merge_sections",
     "trajectory_set",
 ]
@@ -306,7 +308,8 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, reward, terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:
+    # (gymnasium before 1.3 types the frame as an unbound TypeVar, which no concrete type overrides)
+    def render(self) -> np.ndarray | None:  # type: ignore[override, unused-ignore]
         if self.render_mode is None:
             gym.logger.warn("render() without a render_mode: pass render_mode='rgb_array' or 'human' to make()")
             return None
@@ -352,20 +355,40 @@ def episode_steps(duration: float, config: dict[str, Any]) -> int:
     return int(round(duration * config["timing"]["control_hz"]))
 
 
-def make(env_id: str, **kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
-    """``gym.make(env_id, **kwargs)`` with the configuration sections merged key by key into
-    the registered ones (``trajectory={"window": 30}`` keeps ``carfollow/Traffic-v0``'s file),
-    and ``max_episode_steps`` set to the configured episode's length (the scenario's duration at
-    the configured control rate; none for whole recorded trajectories, whose lengths vary)
-    unless given."""
+def make_kwargs(env_id: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments :func:`make` and :func:`make_vec` hand to Gymnasium: the
+    configuration sections merged key by key into the registered ones, and
+    ``max_episode_steps`` set to the configured episode's length unless given. Raises
+    :class:`ConfigError` on any bad value, as ``gym.make`` would."""
     spec = gym.spec(env_id)
+    kwargs = dict(kwargs)
     for name, value in spec.kwargs.items():
         if isinstance(value, dict) and isinstance(kwargs.get(name), dict):
             kwargs[name] = merge_sections(value, kwargs[name])
     if "max_episode_steps" not in kwargs:
         entry = spec.entry_point
         creator: Any = load_env_creator(entry) if isinstance(entry, str) else entry
-        probe: CarFollowEnv = creator(**{**spec.kwargs, **{k: v for k, v in kwargs.items() if k != "render_mode"}})
+        probe: CarFollowEnv = creator(
+            **{**spec.kwargs, **{k: v for k, v in kwargs.items() if k not in ("render_mode", "threads")}}
+        )
         whole = probe.config["scenario"] == "trajectory" and probe.config["trajectory"]["window"] is None
         kwargs["max_episode_steps"] = None if whole else episode_steps(probe._core.scenario["duration"], probe.config)
-    return gym.make(env_id, **kwargs)
+    return kwargs
+
+
+def make(env_id: str, **kwargs: Any) -> gym.Env[np.ndarray, np.ndarray]:
+    """``gym.make(env_id, **kwargs)`` with the configuration sections merged key by key into
+    the registered ones (``trajectory={"window": 30}`` keeps ``carfollow/Traffic-v0``'s file),
+    and ``max_episode_steps`` set to the configured episode's length (the scenario's duration at
+    the configured control rate; none for whole recorded trajectories, whose lengths vary)
+    unless given."""
+    return gym.make(env_id, **make_kwargs(env_id, kwargs))
+
+
+def make_vec(env_id: str, num_envs: int, **kwargs: Any) -> Any:
+    """The native vector env of ``num_envs`` envs as :func:`make` makes each: env ``i`` reset
+    with seed ``s + i`` gives the numbers of ``make(env_id, **kwargs)`` reset with ``s + i``.
+    Takes ``threads`` besides (0: one per core, 1: stepped on the caller's thread)."""
+    return gym.make_vec(
+        env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **make_kwargs(env_id, kwargs)
+    )

@@ -31,12 +31,16 @@ def agent_name(i: int) -> str:
     return f"follower_{i + 1}"
 
 
+#: Platoon-v0's own keyword arguments (the ``platoon`` section's keys).
+PLATOON_ARGS = ("followers", "agent_index", "string_weight")
+
+
 def platoon_section(kwargs: dict[str, Any]) -> dict[str, Any]:
     """``kwargs`` with the Platoon-v0 arguments ``followers``, ``agent_index`` and
     ``string_weight`` moved into the ``platoon`` section (which they override)."""
     kwargs = dict(kwargs)
     section = dict(kwargs.pop("platoon", None) or {})
-    for key in ("followers", "agent_index", "string_weight"):
+    for key in PLATOON_ARGS:
         if key in kwargs:
             section[key] = kwargs.pop(key)
     if section:
@@ -217,7 +221,7 @@ class PlatoonEnv(CarFollowEnv):
 
     def __setstate__(self, d: dict[str, Any]) -> None:
         platoon = d["init"]["platoon"]
-        args = {k: platoon[k] for k in ("followers", "agent_index", "string_weight")}
+        args = {k: platoon[k] for k in PLATOON_ARGS}
         self.__init__(render_mode=d["render_mode"], **d["init"], **args)  # type: ignore[misc]
         self.set_state(d["state"])
 

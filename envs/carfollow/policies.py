@@ -172,8 +172,16 @@ class RandomPolicy(_Stateless):
         return self._rng.uniform(-1.0, 1.0, (obs.shape[0], 2)).astype(np.float32)
 
 
-#: Policy names for :func:`make_policy`, besides paths to saved stable-baselines3 models.
+#: Policy names for :func:`make_policy`, besides paths to saved models.
 POLICIES = {"smc": SlidingModePolicy, "idm": IDMPolicy, "pd": HeadwayPDPolicy, "random": RandomPolicy}
+#: Saved models: stable-baselines3's zip files (``baselines/train.py``) and RLlib modules
+#: (``baselines/train_rllib.py``, ``carfollow.rllib.save``), each with a ``model.json`` sidecar.
+MODEL_SUFFIXES = (".zip", ".rllib")
+
+
+def is_model(spec: str) -> bool:
+    """Whether a policy spec is a path to a saved model (by its suffix)."""
+    return spec.rstrip("/").endswith(MODEL_SUFFIXES)
 
 
 def model_env_kwargs(spec: str) -> dict[str, Any]:
@@ -182,24 +190,32 @@ def model_env_kwargs(spec: str) -> dict[str, Any]:
     import json
     from pathlib import Path
 
-    sidecar = Path(spec).with_suffix(".json")
-    if spec.endswith(".zip") and sidecar.exists():
+    if not is_model(spec):
+        return {}
+    sidecar = Path(spec.rstrip("/")).with_suffix(".json")
+    if sidecar.exists():
         kwargs: dict[str, Any] = json.loads(sidecar.read_text()).get("env_kwargs", {})
         return kwargs
     return {}
 
 
 def load_model(path: str) -> Any:
-    """A stable-baselines3 model saved by ``baselines/train.py`` (or any PPO, SAC or TD3 zip)."""
+    """A model saved by ``baselines/train.py`` (or any stable-baselines3 PPO, SAC or TD3 zip),
+    or an RLlib policy saved by ``baselines/train_rllib.py`` (a ``.rllib`` directory)."""
     import json
     from pathlib import Path
+
+    p = Path(path.rstrip("/"))
+    if not p.exists():
+        raise ConfigError(f"no model at {path}")
+    if p.suffix == ".rllib":
+        from carfollow import rllib
+
+        return rllib.load(p)
 
     import stable_baselines3 as sb3
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-    p = Path(path)
-    if not p.exists():
-        raise ConfigError(f"no model at {path}")
     sidecar = p.with_suffix(".json")
     algos: dict[str, type[BaseAlgorithm]] = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}
     if sidecar.exists():
@@ -214,9 +230,10 @@ def load_model(path: str) -> Any:
 
 
 def make_policy(spec: str, env: Any, seed: int = 0) -> Any:
-    """``"smc"``, ``"idm"``, ``"pd"``, ``"random"`` or a path to a saved SB3 model, for ``env``."""
+    """``"smc"``, ``"idm"``, ``"pd"``, ``"random"`` or a path to a saved model (SB3's ``.zip``,
+    RLlib's ``.rllib``), for ``env``."""
     if spec in POLICIES:
         return RandomPolicy(env, seed) if spec == "random" else POLICIES[spec](env)
-    if spec.endswith(".zip"):
+    if is_model(spec):
         return load_model(spec)
-    raise ConfigError(f"policy = {spec!r}; allowed: {', '.join(POLICIES)} or a path to a .zip model")
+    raise ConfigError(f"policy = {spec!r}; allowed: {', '.join(POLICIES)} or a path to a saved model (.zip or .rllib)")

@@ -1,0 +1,199 @@
+"""RLlib (Ray's RL library, new API stack) on the carfollow envs: the ``ray`` extra.
+
+Two lines give an algorithm config the env, its runners stepping the native batch::
+
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from carfollow.rllib import configure
+
+    config = configure(PPOConfig(), "carfollow/Random-v0", {"timing": {"control_hz": 20}})
+
+Why not ``register_env("cf", lambda c: gym.make("carfollow/Random-v0"))``: RLlib's env runners
+are other processes (on a cluster, other machines) that never import carfollow, so the
+``carfollow`` namespace is unknown there (``NamespaceNotFound``). The creators here are classes
+of this module: unpickling one in a runner imports the package, which registers the ids.
+
+``env_config`` holds what ``carfollow.make(env_id, **kwargs)`` takes (the configuration
+sections, ``observation``, ``scenario``), merged into the registered ones and validated the same
+way; :func:`configure` also validates it on the driver, so a bad value raises
+:class:`carfollow.ConfigError` there rather than as a dead remote actor. ``threads`` (default 1:
+the batch steps on the runner's own thread, one CPU per runner as RLlib reserves) sets the
+native batch's threads.
+
+What RLlib's current API stack allows: a single-agent env runner builds its envs with
+``gym.make_vec``; in ``gym_env_vectorize_mode="vector_entry_point"`` it calls the creator with
+``num_envs`` in the config and takes the vector env it returns, which here is the native batch
+(one Rust call per step for all of the runner's envs, next-step autoreset as RLlib expects).
+:func:`configure` sets that mode (``native=False``: RLlib's ``"sync"`` mode, a Python loop over
+single envs). Multi-agent runners have no vector mode: they step one ``MultiAgentEnv`` each
+(``num_envs_per_env_runner`` copies in a Python loop), so the platoon's agents
+(:func:`configure_platoon`, RLlib's PettingZoo wrapper over :class:`carfollow.PlatoonParallelEnv`,
+one policy shared by every follower) are stepped one platoon at a time.
+
+Saved policies: :func:`save` writes an algorithm's module as ``DIR/model.rllib`` with the
+``model.json`` sidecar; :func:`load` gives a policy with SB3's ``predict`` that the evaluation,
+the benchmark and ``carfollow simulate`` use beside SB3 models (a ``PATH.rllib`` spec).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from carfollow.env import make, make_vec
+from carfollow.errors import ConfigError
+from carfollow.platoon import platoon_env
+from carfollow.registration import ENV_IDS
+
+__all__ = [
+    "SHARED_POLICY",
+    "EnvCreator",
+    "PlatoonCreator",
+    "RLlibPolicy",
+    "configure",
+    "configure_platoon",
+    "load",
+    "register",
+    "save",
+]
+
+#: The module id of the policy every platoon follower shares.
+SHARED_POLICY = "shared"
+#: The directory suffix of a saved RLlib policy (beside SB3's ``.zip``).
+SUFFIX = ".rllib"
+
+
+def _kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
+    # An EnvContext is a dict with the runner's index as attributes: the items are the config.
+    return {str(k): v for k, v in dict(config).items()}
+
+
+class EnvCreator:
+    """RLlib's env creator for a carfollow id: ``creator(env_config)`` is ``carfollow.make(id,
+    **env_config)``, or with ``num_envs`` in the config (RLlib's vector entry point) the native
+    vector env of that many envs (``carfollow.env.make_vec``)."""
+
+    def __init__(self, env_id: str) -> None:
+        if env_id not in ENV_IDS:
+            raise ConfigError(f"env = {env_id!r}; allowed: {', '.join(ENV_IDS)}")
+        self.env_id = env_id
+
+    def __call__(self, config: Mapping[str, Any]) -> Any:
+        kwargs = _kwargs(config)
+        num_envs = kwargs.pop("num_envs", None)
+        threads = kwargs.pop("threads", 1)
+        if num_envs is None:
+            return make(self.env_id, **kwargs)
+        return make_vec(self.env_id, num_envs, threads=threads, **kwargs)
+
+
+class PlatoonCreator:
+    """RLlib's multi-agent env creator: RLlib's ``ParallelPettingZooEnv`` over
+    ``carfollow.platoon_env(**env_config)`` (``followers`` and the pair env's sections)."""
+
+    def __call__(self, config: Mapping[str, Any]) -> Any:
+        from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+        kwargs = _kwargs(config)
+        kwargs.pop("threads", None)
+        return ParallelPettingZooEnv(platoon_env(**kwargs))
+
+
+def register(env_id: str, name: str | None = None) -> str:
+    """Registers ``env_id`` with Ray Tune's registry under ``name`` (default: the id itself);
+    returns the name to give ``config.environment(...)``."""
+    from ray.tune.registry import register_env
+
+    creator = EnvCreator(env_id)
+    register_env(name or env_id, creator)
+    return name or env_id
+
+
+def configure(config: Any, env_id: str, env_config: Mapping[str, Any] | None = None, native: bool = True) -> Any:
+    """``config`` (an RLlib ``AlgorithmConfig``) on ``env_id`` with ``env_config``, validated
+    here first; its env runners step the native batch (``native=False``: RLlib's Python loop
+    over single envs)."""
+    env_config = dict(env_config or {})
+    EnvCreator(env_id)({k: v for k, v in env_config.items() if k != "threads"}).close()
+    return config.environment(register(env_id), env_config=env_config).env_runners(
+        gym_env_vectorize_mode="vector_entry_point" if native else "sync"
+    )
+
+
+def configure_platoon(config: Any, env_config: Mapping[str, Any] | None = None, name: str = "carfollow/platoon") -> Any:
+    """``config`` on a platoon as a multi-agent env (``env_config``: ``followers``, default 4,
+    and the pair env's sections), every follower an agent driven by one shared policy
+    (:data:`SHARED_POLICY`)."""
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+    from ray.tune.registry import register_env
+
+    env_config = dict(env_config or {})
+    PlatoonCreator()(env_config).close()
+    register_env(name, PlatoonCreator())
+    return (
+        config.environment(name, env_config=env_config)
+        .multi_agent(policies={SHARED_POLICY}, policy_mapping_fn=_shared)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED_POLICY: RLModuleSpec()}))
+    )
+
+
+def _shared(agent_id: Any, episode: Any, **kwargs: Any) -> str:
+    return SHARED_POLICY
+
+
+# -- saved policies --------------------------------------------------------------------------
+
+
+class RLlibPolicy:
+    """An RLlib module as a policy with SB3's ``predict``: the deterministic action of its
+    inference distribution (the Gaussian's mean for PPO, the squashed mean for SAC), clipped to
+    the action space, as RLlib's own evaluation acts."""
+
+    def __init__(self, module: Any) -> None:
+        import torch
+
+        self._torch = torch
+        self.module = module
+        self._dist = module.get_inference_action_dist_cls()
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, Any]:
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        with self._torch.no_grad():
+            out = self.module.forward_inference({"obs": self._torch.from_numpy(np.ascontiguousarray(batch))})
+            dist = self._dist.from_logits(out["action_dist_inputs"])
+            action = (dist.to_deterministic() if deterministic else dist).sample().numpy()
+        action = np.clip(action, -1.0, 1.0).astype(np.float32)
+        return (action[0] if single else action), state
+
+
+def module_of(algo: Any) -> Any:
+    """The algorithm's (single-agent) module, or the platoon's shared one."""
+    module = algo.get_module()
+    return module if module is not None else algo.get_module(SHARED_POLICY)
+
+
+def save(algo: Any, out: Path, meta: Mapping[str, Any]) -> Path:
+    """Writes the algorithm's module to ``out/model.rllib`` and ``meta`` (algorithm, env id,
+    env kwargs, ...) to the ``out/model.json`` sidecar; returns the module's path."""
+    path = Path(out) / f"model{SUFFIX}"
+    module_of(algo).save_to_path(str(path.resolve()))
+    path.with_suffix(".json").write_text(json.dumps(dict(meta), indent=2, default=str))
+    return path
+
+
+def load(path: str | Path) -> RLlibPolicy:
+    """A policy saved by :func:`save` (``baselines/train_rllib.py``'s ``model.rllib``)."""
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    p = Path(path)
+    if not p.is_dir():
+        raise ConfigError(f"no RLlib policy at {path} (a directory written by carfollow.rllib.save)")
+    return RLlibPolicy(RLModule.from_checkpoint(str(p.resolve())))
