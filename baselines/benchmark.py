@@ -1,6 +1,7 @@
 """Throughput of carfollow against highway-env, measured in one run on the same machine.
 
     python baselines/benchmark.py [--seconds 3] [--json results/benchmark.json] [--update-readme]
+    python baselines/benchmark.py --sampling [--seconds 3] [--update-readme]
 
 Cases: one env through ``gym.make``; Gymnasium's ``SyncVectorEnv`` over 16 envs; the native
 vector env (Rust batch, GIL released) at 1, 64 and 1024 envs; highway-env's
@@ -8,6 +9,16 @@ vector env (Rust batch, GIL released) at 1, 64 and 1024 envs; highway-env's
 actions with resets (autoreset for vector envs) at carfollow's default rates (control 100 Hz,
 physics 1 kHz) and highway-env's defaults, and reports env-steps per second (one env-step = one
 policy action in one env) and the ratio to highway-fast-v0.
+
+``--sampling`` (the ``rl`` and ``ray`` extras) measures instead what training sees: environment
+steps per second with the PPO policy network in the loop (``baselines/train.py``'s and
+``train_rllib.py``'s, 2 x 256 tanh), 16 envs per sampler, at their 20 Hz control rate.
+SB3's rollout collection (``PPO.collect_rollouts`` into its buffer, over
+``CarFollowSB3VecEnv``); one RLlib env runner in this process over the native batch
+(``carfollow.rllib.configure``) and over RLlib's own loop of single envs; and one, then two,
+remote RLlib env runners (Ray actors, native batch; two sample at once), their episodes sent
+back to this process as training does, once with every key of the env's info (RLlib ships each
+step's info with its episodes; ``carfollow.rllib`` keeps only ``termination_reason`` by default).
 """
 
 from __future__ import annotations
@@ -28,6 +39,7 @@ import carfollow  # noqa: F401  (registers the ids)
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 MARK_BEGIN, MARK_END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
+SAMPLING_BEGIN, SAMPLING_END = "<!-- sampling:begin -->", "<!-- sampling:end -->"
 
 
 def _timed(step: Callable[[], int], seconds: float) -> float:
@@ -97,11 +109,59 @@ def run(seconds: float) -> dict[str, float]:
     return results
 
 
-def table(results: dict[str, float]) -> str:
-    peer = results.get("highway-env highway-fast-v0 (gym.make)")
-    lines = ["| case | env-steps/s | vs highway-fast-v0 |", "|---|---:|---:|"]
+def sampling(seconds: float) -> dict[str, float]:
+    """Env-steps/s of the samplers that training uses, policy in the loop (see the docstring)."""
+    import ray
+    import train
+    import train_rllib
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from carfollow.sb3 import CarFollowSB3VecEnv
+
+    env_id, kwargs, n = "carfollow/Random-v0", train.ENV_KWARGS, 16
+    results: dict[str, float] = {}
+    s = {"algo": "ppo", "env": env_id, "env_kwargs": kwargs, **train.DEFAULTS["ppo"], "n_envs": n}
+    model = train.make_model(s, VecMonitor(CarFollowSB3VecEnv.from_id(env_id, n, threads=1, **kwargs)), 0, None)
+    _, callback = model._setup_learn(10**9, None)
+
+    def sb3() -> int:
+        model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+        return model.n_steps * n
+
+    results[f"SB3 PPO rollouts, {n} envs (native batch)"] = _timed(sb3, seconds)
+
+    def rllib_config(runners: int, native: bool, infos: dict[str, object] | None = None) -> object:
+        return train_rllib.algorithm_config(
+            "ppo", env_id, {**kwargs, **(infos or {})}, runners, n, 0, {}, native=native
+        )
+
+    for native, label in ((True, "native batch"), (False, "RLlib's loop of single envs")):
+        runner = SingleAgentEnvRunner(config=rllib_config(0, native))
+        results[f"RLlib env runner, {n} envs ({label})"] = _timed(
+            lambda runner=runner: sum(len(e) for e in runner.sample(num_timesteps=4096)), seconds
+        )
+    train_rllib.connect("local")
+    for runners, infos in ((1, {"info_keys": None}), (1, None), (2, None)):
+        algo = rllib_config(runners, True, infos).build_algo()
+        group = algo.env_runner_group
+        what = "native batch" + (", every info key" if infos else "")
+        results[f"RLlib {runners} remote env runner{'s' * (runners > 1)}, {n} envs each ({what})"] = _timed(
+            lambda group=group: sum(len(e) for eps in group.foreach_env_runner(
+                lambda r: r.sample(num_timesteps=4096), local_env_runner=False) for e in eps),
+            seconds,
+        )  # fmt: skip
+        algo.stop()
+    ray.shutdown()
+    return results
+
+
+def table(results: dict[str, float], peer_case: str = "highway-env highway-fast-v0 (gym.make)") -> str:
+    peer = results.get(peer_case)
+    label = peer_case.split(" (")[0].removeprefix("highway-env ")
+    lines = [f"| case | env-steps/s | vs {label} |", "|---|---:|---:|"]
     for name, rate in results.items():
-        ratio = f"{rate / peer:,.0f}x" if peer else "n/a"
+        ratio = (f"{rate / peer:,.0f}x" if rate / peer >= 10 else f"{rate / peer:.2f}x") if peer else "n/a"
         lines.append(f"| {name} | {rate:,.0f} | {ratio} |")
     return "\n".join(lines)
 
@@ -111,9 +171,16 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=3.0, help="measuring time per case (default 3)")
     p.add_argument("--json", type=Path, help="also write the numbers to this JSON file")
     p.add_argument("--update-readme", action="store_true", help="replace the README's benchmark table")
+    p.add_argument("--sampling", action="store_true", help="samplers with the policy in the loop: SB3 and RLlib")
     args = p.parse_args()
-    results = run(args.seconds)
-    md = table(results)
+    if args.sampling:
+        results = sampling(args.seconds)
+        md = table(results, next(iter(results)))
+        begin, end = SAMPLING_BEGIN, SAMPLING_END
+    else:
+        results = run(args.seconds)
+        md = table(results)
+        begin, end = MARK_BEGIN, MARK_END
     machine = (
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
     )
@@ -124,10 +191,10 @@ def main() -> None:
         args.json.write_text(json.dumps({"machine": machine, "env_steps_per_s": results}, indent=2))
     if args.update_readme:
         text = README.read_text()
-        block = f"{MARK_BEGIN}\n{md}\n{MARK_END}"
-        new, count = re.subn(re.escape(MARK_BEGIN) + ".*?" + re.escape(MARK_END), block, text, flags=re.S)
+        block = f"{begin}\n{md}\n{end}"
+        new, count = re.subn(re.escape(begin) + ".*?" + re.escape(end), block, text, flags=re.S)
         if count != 1:
-            raise SystemExit(f"README.md has no {MARK_BEGIN} ... {MARK_END} block")
+            raise SystemExit(f"README.md has no {begin} ... {end} block")
         README.write_text(new)
         print("README.md updated")
 

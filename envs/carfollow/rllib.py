@@ -17,7 +17,8 @@ sections, ``observation``, ``scenario``), merged into the registered ones and va
 way; :func:`configure` also validates it on the driver, so a bad value raises
 :class:`carfollow.ConfigError` there rather than as a dead remote actor. ``threads`` (default 1:
 the batch steps on the runner's own thread, one CPU per runner as RLlib reserves) sets the
-native batch's threads.
+native batch's threads; ``info_keys`` (default ``["termination_reason"]``, None: all) the keys
+of the env's info that the runners keep, since RLlib stores and ships every step's info.
 
 What RLlib's current API stack allows: a single-agent env runner builds its envs with
 ``gym.make_vec``; in ``gym_env_vectorize_mode="vector_entry_point"`` it calls the creator with
@@ -41,8 +42,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
+from carfollow._core import INFO_FIELDS, PARAM_FIELDS
 from carfollow.env import make, make_vec
 from carfollow.errors import ConfigError
 from carfollow.platoon import platoon_env
@@ -66,9 +70,81 @@ SHARED_POLICY = "shared"
 SUFFIX = ".rllib"
 
 
+#: The info keys RLlib's runners keep by default (``env_config["info_keys"]``; None: all). RLlib
+#: stores every step's info in its episodes and ships them from the runners to the learner: the
+#: env's full info (44 keys, about 1.2 kB a step pickled) halves a remote runner's throughput.
+INFO_KEYS: tuple[str, ...] = ("termination_reason",)
+#: Keys an env's info may have (``param_*`` at resets, ``failures`` when a platoon fails).
+ALLOWED_INFO = (*INFO_FIELDS, "reward_terms", "termination_reason", "failures", *PARAM_FIELDS)
+
+
 def _kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
     # An EnvContext is a dict with the runner's index as attributes: the items are the config.
     return {str(k): v for k, v in dict(config).items()}
+
+
+def _info_keys(keys: Any) -> tuple[str, ...] | None:
+    if keys is None:
+        return None
+    if isinstance(keys, str) or not all(isinstance(k, str) for k in keys):
+        raise ConfigError(f"info_keys = {keys!r}; allowed: None (all) or a list of info keys")
+    unknown = sorted(set(keys) - set(ALLOWED_INFO))
+    if unknown:
+        raise ConfigError(f"info_keys: unknown {unknown}; allowed: {', '.join(ALLOWED_INFO)}")
+    return tuple(keys)
+
+
+def _keep(info: dict[str, Any], keys: tuple[str, ...] | None) -> dict[str, Any]:
+    return info if keys is None else {k: info[k] for k in keys if k in info}
+
+
+class InfoSubset(gym.Wrapper[Any, Any, Any, Any]):
+    """A single env whose infos keep only ``keys``."""
+
+    def __init__(self, env: gym.Env[Any, Any], keys: tuple[str, ...]) -> None:
+        super().__init__(env)
+        self._keys = keys
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        return obs, _keep(info, self._keys)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, _keep(info, self._keys)
+
+
+class VectorInfoSubset(gym.vector.VectorWrapper):
+    """A vector env whose infos keep only ``keys`` (and their ``_key`` masks)."""
+
+    def __init__(self, env: gym.vector.VectorEnv[Any, Any, Any], keys: tuple[str, ...]) -> None:
+        super().__init__(env)
+        self._keys = (*keys, *(f"_{k}" for k in keys))
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        return obs, _keep(info, self._keys)
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        return obs, reward, terminated, truncated, _keep(info, self._keys)
+
+
+class PlatoonMultiAgentEnv(ParallelPettingZooEnv):  # type: ignore[misc]
+    """RLlib's PettingZoo wrapper over the platoon's parallel env, each agent's infos keeping
+    only ``keys`` (None: all)."""
+
+    def __init__(self, env: Any, keys: tuple[str, ...] | None) -> None:
+        super().__init__(env)
+        self._keys = keys
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        obs, infos = super().reset(seed=seed, options=options)
+        return obs, {a: _keep(i, self._keys) for a, i in infos.items()}
+
+    def step(self, action_dict: dict[str, Any]) -> Any:
+        *out, infos = super().step(action_dict)
+        return (*out, {a: _keep(i, self._keys) for a, i in infos.items()})
 
 
 class EnvCreator:
@@ -85,21 +161,23 @@ class EnvCreator:
         kwargs = _kwargs(config)
         num_envs = kwargs.pop("num_envs", None)
         threads = kwargs.pop("threads", 1)
+        keys = _info_keys(kwargs.pop("info_keys", INFO_KEYS))
         if num_envs is None:
-            return make(self.env_id, **kwargs)
-        return make_vec(self.env_id, num_envs, threads=threads, **kwargs)
+            env = make(self.env_id, **kwargs)
+            return env if keys is None else InfoSubset(env, keys)
+        venv = make_vec(self.env_id, num_envs, threads=threads, **kwargs)
+        return venv if keys is None else VectorInfoSubset(venv, keys)
 
 
 class PlatoonCreator:
-    """RLlib's multi-agent env creator: RLlib's ``ParallelPettingZooEnv`` over
+    """RLlib's multi-agent env creator: :class:`PlatoonMultiAgentEnv` over
     ``carfollow.platoon_env(**env_config)`` (``followers`` and the pair env's sections)."""
 
     def __call__(self, config: Mapping[str, Any]) -> Any:
-        from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
-
         kwargs = _kwargs(config)
         kwargs.pop("threads", None)
-        return ParallelPettingZooEnv(platoon_env(**kwargs))
+        keys = _info_keys(kwargs.pop("info_keys", INFO_KEYS))
+        return PlatoonMultiAgentEnv(platoon_env(**kwargs), keys)
 
 
 def register(env_id: str, name: str | None = None) -> str:
@@ -117,7 +195,7 @@ def configure(config: Any, env_id: str, env_config: Mapping[str, Any] | None = N
     here first; its env runners step the native batch (``native=False``: RLlib's Python loop
     over single envs)."""
     env_config = dict(env_config or {})
-    EnvCreator(env_id)({k: v for k, v in env_config.items() if k != "threads"}).close()
+    EnvCreator(env_id)(env_config).close()
     return config.environment(register(env_id), env_config=env_config).env_runners(
         gym_env_vectorize_mode="vector_entry_point" if native else "sync"
     )
