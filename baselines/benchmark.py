@@ -132,9 +132,8 @@ def sampling(seconds: float) -> dict[str, float]:
     results[f"SB3 PPO rollouts, {n} envs (native batch)"] = _timed(sb3, seconds)
 
     def rllib_config(runners: int, native: bool, infos: dict[str, object] | None = None) -> object:
-        return train_rllib.algorithm_config(
-            "ppo", env_id, {**kwargs, **(infos or {})}, runners, n, 0, {}, native=native
-        )
+        env_kwargs = {**kwargs, **(infos or {})}
+        return train_rllib.algorithm_config("ppo", env_id, env_kwargs, runners, n, 0, {}, native=native)
 
     for native, label in ((True, "native batch"), (False, "RLlib's loop of single envs")):
         runner = SingleAgentEnvRunner(config=rllib_config(0, native))
