@@ -29,6 +29,7 @@ import csv
 import itertools
 import json
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -50,9 +51,10 @@ from carfollow.registration import env_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
 
 # The trials run in Ray's workers, which import the package but not these scripts: they travel
-# by value with the trial function.
-ray.cloudpickle.register_pickle_by_value(train)
-ray.cloudpickle.register_pickle_by_value(evaluate)
+# by value with the trial function (this one too when it is imported rather than run).
+for _script in (train, evaluate, sys.modules[__name__]):
+    if _script.__name__ != "__main__":
+        ray.cloudpickle.register_pickle_by_value(_script)
 
 METRIC = "eval_return"
 
@@ -139,6 +141,7 @@ def sweep(
             "seed": r.config["seed"], **r.config["hp"], "reports": len(history),
             "timesteps": int(r.metrics["timesteps"]), "last_return": float(history[-1]),
             "best_return": float(history.max()), "stopped_early": len(history) < reports,
+            "history": [float(h) for h in history],
         })  # fmt: skip
     rows.sort(key=lambda row: [row[k] for k in grid] + [row["seed"]])
     settings_summary = []
@@ -169,7 +172,8 @@ def sweep(
 
 def write(data: dict[str, Any], out: Path) -> None:
     (out / "sweep.json").write_text(json.dumps(data, indent=2))
-    rows = data["trials"]
+    # The tables: every trial's settings and outcome (its evaluation history is in the JSON).
+    rows = [{k: v for k, v in row.items() if k != "history"} for row in data["trials"]]
     with (out / "sweep.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
