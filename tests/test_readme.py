@@ -45,6 +45,7 @@ BUDGETS = {
     "--seconds": "0.2",
     "--steps": "20000",
     "--followers": "3",
+    "--reports": "2",
 }
 #: Loops over training seeds run two of them (the benchmark aggregates over seeds).
 SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
@@ -80,6 +81,9 @@ def test_the_readme_documents_its_commands_in_bash_blocks() -> None:
     assert any(c.startswith("carfollow platoon") for c in cmds)
     assert any(c.startswith("carfollow traffic") for c in cmds)
     assert any("train.py" in c for c in cmds)
+    assert any("train_rllib.py" in c and "--multi-agent" in c for c in cmds)
+    assert any(c.startswith("python baselines/sweep.py") for c in cmds)
+    assert any("ray job submit" in c for c in cmds) and any(c.startswith("ray start --head") for c in cmds)
     # The two commands of the quick start.
     assert "pip install . && carfollow reproduce --out results" in cmds
     assert "cargo test --workspace --release && python3 -m pytest" in cmds
@@ -92,6 +96,8 @@ def test_every_readme_command_runs_as_documented(tmp_path: Path) -> None:
     # `baselines/benchmark.py --update-readme` rewrites: the copy's, not ours).
     shutil.copytree(ROOT / "baselines", work / "baselines")
     shutil.copy(ROOT / "README.md", work / "README.md")
+    # A clone's .gitignore (what `ray job submit --working-dir .` leaves out of the upload).
+    shutil.copy(ROOT / ".gitignore", work / ".gitignore")
     # The cargo commands build the project's own crate (into its target directory, which the
     # test run has already built), and write their outputs into the scratch copy.
     for name in ("Cargo.toml", "Cargo.lock", "rust_core"):
@@ -105,15 +111,22 @@ def test_every_readme_command_runs_as_documented(tmp_path: Path) -> None:
     bin_dir = str(Path(sys.executable).parent)
     env["PATH"] = bin_dir + os.pathsep + env.get("PATH", "")
     ran = []
-    for cmd in commands():
-        if any(cmd.startswith(s) for s in SETUP):
-            # Only the part after the install runs here (the install is .ci/run's).
-            if cmd.startswith("pip install") and "&&" in cmd:
-                cmd = cmd.split("&&", 1)[1].strip()
-            else:
-                continue
-        run = shrink(cmd)
-        r = subprocess.run(["bash", "-c", run], cwd=work, env=env, capture_output=True, text=True, timeout=1800)
-        assert r.returncode == 0, f"README command failed: {cmd}\n(ran: {run})\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
-        ran.append(cmd)
+    try:
+        for cmd in commands():
+            if any(cmd.startswith(s) for s in SETUP):
+                # Only the part after the install runs here (the install is .ci/run's).
+                if cmd.startswith("pip install") and "&&" in cmd:
+                    cmd = cmd.split("&&", 1)[1].strip()
+                else:
+                    continue
+            run = shrink(cmd)
+            r = subprocess.run(["bash", "-c", run], cwd=work, env=env, capture_output=True, text=True, timeout=1800)
+            assert r.returncode == 0, (
+                f"README command failed: {cmd}\n(ran: {run})\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+            )
+            ran.append(cmd)
+    finally:
+        if any(c.startswith("ray start") for c in commands()):
+            # The README's cluster stops itself with its last command; also when one before fails.
+            subprocess.run(["ray", "stop", "--force"], env=env, capture_output=True, check=False)
     assert len(ran) >= 10, ran
