@@ -117,6 +117,7 @@ def sampling(seconds: float) -> dict[str, float]:
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
     from stable_baselines3.common.vec_env import VecMonitor
 
+    from carfollow import cluster
     from carfollow.sb3 import CarFollowSB3VecEnv
 
     env_id, kwargs, n = "carfollow/Random-v0", train.ENV_KWARGS, 16
@@ -140,7 +141,7 @@ def sampling(seconds: float) -> dict[str, float]:
         results[f"RLlib env runner, {n} envs ({label})"] = _timed(
             lambda runner=runner: sum(len(e) for e in runner.sample(num_timesteps=4096)), seconds
         )
-    train_rllib.connect("local")
+    cluster.connect("local")
     for runners, infos in ((1, {"info_keys": None}), (1, None), (2, None)):
         algo = rllib_config(runners, True, infos).build_algo()
         group = algo.env_runner_group

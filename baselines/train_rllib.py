@@ -44,7 +44,7 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED_LIFETIME
 
 import carfollow
-from carfollow import rllib
+from carfollow import cluster, rllib
 from carfollow.benchmark import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
 from carfollow.evaluation import rollouts
@@ -84,13 +84,6 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
 }
 CONFIGS = {"ppo": PPOConfig, "sac": SACConfig}
-
-
-def connect(address: str) -> None:
-    """``ray.init`` for ``--address`` (``local``: a new instance on this machine), unless a Ray
-    session is already up in this process."""
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False if address == "local" else None)
 
 
 def algorithm_config(
@@ -230,7 +223,7 @@ def main() -> None:
         if not key or not sep:
             raise SystemExit(f"--set takes KEY=VALUE, got {item!r}")
         overrides[key] = train.parse_value(value)
-    connect(args.address)
+    cluster.connect(args.address)
     path = run(
         args.algo, args.env, env_kwargs, args.timesteps, args.out, args.num_env_runners, args.num_envs_per_env_runner,
         args.seed, overrides, args.eval_every, args.eval_episodes, args.checkpoint_every, args.multi_agent,
