@@ -98,36 +98,36 @@ def _keep(info: dict[str, Any], keys: tuple[str, ...] | None) -> dict[str, Any]:
     return info if keys is None else {k: info[k] for k in keys if k in info}
 
 
-class InfoSubset(gym.Wrapper[Any, Any, Any, Any]):
+class _KeepInfo:
+    """``reset`` and ``step`` of the wrapped env with its infos cut to ``_keys`` (the same for a
+    single env and a vector env: both return the info last)."""
+
+    env: Any
+    _keys: tuple[str, ...]
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        return obs, _keep(info, self._keys)
+
+    def step(self, action: Any) -> tuple[Any, ...]:
+        *out, info = self.env.step(action)
+        return (*out, _keep(info, self._keys))
+
+
+class InfoSubset(_KeepInfo, gym.Wrapper[Any, Any, Any, Any]):
     """A single env whose infos keep only ``keys``."""
 
     def __init__(self, env: gym.Env[Any, Any], keys: tuple[str, ...]) -> None:
         super().__init__(env)
         self._keys = keys
 
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        return obs, _keep(info, self._keys)
 
-    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, reward, terminated, truncated, _keep(info, self._keys)
-
-
-class VectorInfoSubset(gym.vector.VectorWrapper):
+class VectorInfoSubset(_KeepInfo, gym.vector.VectorWrapper):
     """A vector env whose infos keep only ``keys`` (and their ``_key`` masks)."""
 
     def __init__(self, env: gym.vector.VectorEnv[Any, Any, Any], keys: tuple[str, ...]) -> None:
         super().__init__(env)
         self._keys = (*keys, *(f"_{k}" for k in keys))
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        return obs, _keep(info, self._keys)
-
-    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(actions)
-        return obs, reward, terminated, truncated, _keep(info, self._keys)
 
 
 class PlatoonMultiAgentEnv(ParallelPettingZooEnv):  # type: ignore[misc]
