@@ -176,7 +176,8 @@ class RandomPolicy(_Stateless):
 POLICIES = {"smc": SlidingModePolicy, "idm": IDMPolicy, "pd": HeadwayPDPolicy, "random": RandomPolicy}
 #: Saved models: stable-baselines3's zip files (``baselines/train.py``) and RLlib modules
 #: (``baselines/train_rllib.py``, ``carfollow.rllib.save``), each with a ``model.json`` sidecar.
-MODEL_SUFFIXES = (".zip", ".rllib")
+SB3_SUFFIX, RLLIB_SUFFIX = ".zip", ".rllib"
+MODEL_SUFFIXES = (SB3_SUFFIX, RLLIB_SUFFIX)
 
 
 def is_model(spec: str) -> bool:
@@ -208,7 +209,7 @@ def load_model(path: str) -> Any:
     p = Path(path.rstrip("/"))
     if not p.exists():
         raise ConfigError(f"no model at {path}")
-    if p.suffix == ".rllib":
+    if p.suffix == RLLIB_SUFFIX:
         from carfollow import rllib
 
         return rllib.load(p)

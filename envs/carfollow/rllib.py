@@ -50,6 +50,7 @@ from carfollow._core import INFO_FIELDS, PARAM_FIELDS
 from carfollow.env import make, make_vec
 from carfollow.errors import ConfigError
 from carfollow.platoon import platoon_env
+from carfollow.policies import RLLIB_SUFFIX
 from carfollow.registration import ENV_IDS
 
 __all__ = [
@@ -66,10 +67,6 @@ __all__ = [
 
 #: The module id of the policy every platoon follower shares.
 SHARED_POLICY = "shared"
-#: The directory suffix of a saved RLlib policy (beside SB3's ``.zip``).
-SUFFIX = ".rllib"
-
-
 #: The info keys RLlib's runners keep by default (``env_config["info_keys"]``; None: all). RLlib
 #: stores every step's info in its episodes and ships them from the runners to the learner: the
 #: env's full info (44 keys, about 1.2 kB a step pickled) halves a remote runner's throughput.
@@ -261,7 +258,7 @@ def module_of(algo: Any) -> Any:
 def save(algo: Any, out: Path, meta: Mapping[str, Any]) -> Path:
     """Writes the algorithm's module to ``out/model.rllib`` and ``meta`` (algorithm, env id,
     env kwargs, ...) to the ``out/model.json`` sidecar; returns the module's path."""
-    path = Path(out) / f"model{SUFFIX}"
+    path = Path(out) / f"model{RLLIB_SUFFIX}"
     module_of(algo).save_to_path(str(path.resolve()))
     path.with_suffix(".json").write_text(json.dumps(dict(meta), indent=2, default=str))
     return path
