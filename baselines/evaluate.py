@@ -39,12 +39,6 @@ from carfollow.evaluation import METRICS, SEED0, TASKS, summarize
 from carfollow.registration import env_sections
 
 
-def run(specs: list[str], scenario: str, seeds: list[int], sections: dict[str, Any] | None = None) -> dict[str, Any]:
-    """One episode per seed of ``scenario`` for each run of a policy, in parallel in the native
-    vector env; the metrics' means over all runs' episodes (``carfollow.evaluation.summarize``)."""
-    return evaluate({"": specs}, {"": (scenario, seeds, sections or {})})[""][""]
-
-
 def evaluate(
     policies: dict[str, list[str]], todo: dict[str, tuple[str, list[int], dict[str, Any]]], address: str | None = None
 ) -> dict[str, dict[str, dict[str, Any]]]:

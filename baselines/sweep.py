@@ -35,7 +35,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import evaluate
 import numpy as np
 import ray
 import ray.cloudpickle
@@ -46,13 +45,11 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from carfollow import cluster
 from carfollow.env import merge_sections
-from carfollow.evaluation import rollouts
-from carfollow.registration import env_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
 
 # The trials run in Ray's workers, which import the package but not these scripts: they travel
 # by value with the trial function (this one too when it is imported rather than run).
-for _script in (train, evaluate, sys.modules[__name__]):
+for _script in (train, sys.modules[__name__]):
     if _script.__name__ != "__main__":
         ray.cloudpickle.register_pickle_by_value(_script)
 
@@ -67,12 +64,9 @@ def trial(config: dict[str, Any]) -> None:
         VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], s["n_envs"], threads=1, **s["env_kwargs"])), seed
     )
     model = train.make_model(s, env, seed, None)
-    scenario, registered = env_sections(s["env"])
-    world = merge_sections(registered, s["env_kwargs"])
-    seeds = [train.EVAL_SEED + i for i in range(episodes)]
     for _ in range(config["reports"]):
         model.learn(total_timesteps=chunk, reset_num_timesteps=False)
-        returns = [e["return"] for e in rollouts("ppo", [scenario] * episodes, seeds, world, policy=model)]
+        returns = train.eval_returns("ppo", s["env"], s["env_kwargs"], episodes, policy=model)
         with tempfile.TemporaryDirectory() as tmp:
             model.save(Path(tmp) / "model.zip")
             meta = {"algo": "ppo", "env_id": s["env"], "env_kwargs": s["env_kwargs"], "n_envs": s["n_envs"],

@@ -32,7 +32,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import evaluate  # the sibling script: one way of running episodes and scoring them
 import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
@@ -43,6 +42,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 import carfollow
 from carfollow.benchmark import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
+from carfollow.evaluation import rollouts
 from carfollow.registration import env_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
 
@@ -163,13 +163,22 @@ def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | Non
     return ALGOS[s["algo"]]("MlpPolicy", env, seed=seed, verbose=0, tensorboard_log=tensorboard, device="cpu", **hp)
 
 
+def eval_returns(spec: str, env_id: str, env_kwargs: dict[str, Any], episodes: int, policy: Any = None) -> np.ndarray:
+    """Returns of a policy (``spec``, or ``policy`` made already) on the fixed evaluation
+    episodes: reset seeds ``EVAL_SEED``, ``EVAL_SEED + 1``, ... of ``env_id`` configured by
+    ``env_kwargs`` over its registered sections; deterministic actions."""
+    scenario, registered = env_sections(env_id)
+    seeds = [EVAL_SEED + i for i in range(episodes)]
+    eps = rollouts(spec, [scenario] * episodes, seeds, merge_sections(registered, env_kwargs), policy=policy)
+    return np.array([e["return"] for e in eps])
+
+
 def reference_return(env_id: str, env_kwargs: dict[str, Any], episodes: int) -> float:
     """The sliding-mode reference's mean return on the evaluation episodes: the same world
     (the env kwargs' sections, randomisation included), at its own default rate and
     observation (returns are per second of driving, so they compare)."""
-    scenario, registered = env_sections(env_id)
-    world = merge_sections(registered, {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")})
-    return evaluate.run(["smc"], scenario, [EVAL_SEED + i for i in range(episodes)], world)["return"]
+    world = {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")}
+    return float(np.mean(eval_returns("smc", env_id, world, episodes)))
 
 
 def learning_curve(out: Path, reference: float | None = None) -> None:

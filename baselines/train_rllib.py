@@ -47,9 +47,8 @@ import carfollow
 from carfollow import cluster, rllib
 from carfollow.benchmark import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
-from carfollow.evaluation import rollouts
 from carfollow.platoon import PLATOON_ARGS
-from carfollow.registration import KWARGS, env_sections
+from carfollow.registration import KWARGS
 
 #: Per algorithm: envs per runner and ``config.training`` arguments, matched to train.py's SB3
 #: defaults where the two libraries have the same knob.
@@ -118,15 +117,6 @@ def algorithm_config(
     )
 
 
-def evaluate(algo: Any, env_id: str, env_kwargs: dict[str, Any], episodes: int) -> np.ndarray:
-    """Returns of the policy on the fixed evaluation episodes (those of ``train.py``)."""
-    scenario, registered = env_sections(env_id)
-    seeds = [train.EVAL_SEED + i for i in range(episodes)]
-    policy = rllib.RLlibPolicy(rllib.module_of(algo))
-    eps = rollouts("rllib", [scenario] * episodes, seeds, merge_sections(registered, env_kwargs), policy=policy)
-    return np.array([e["return"] for e in eps])
-
-
 def run(
     algo_name: str,
     env_id: str,
@@ -158,7 +148,8 @@ def run(
         while True:
             if steps >= next_eval or steps >= timesteps:
                 curve_steps.append(steps)
-                curve.append(evaluate(algo, env_id, env_kwargs, eval_episodes))
+                policy = rllib.RLlibPolicy(rllib.module_of(algo))
+                curve.append(train.eval_returns("rllib", env_id, env_kwargs, eval_episodes, policy))
                 np.savez(out / "evaluations.npz", timesteps=np.array(curve_steps), results=np.stack(curve))
                 next_eval = steps + eval_every
                 if progress:
