@@ -112,18 +112,17 @@ def run(seconds: float) -> dict[str, float]:
 def sampling(seconds: float) -> dict[str, float]:
     """Env-steps/s of the samplers that training uses, policy in the loop (see the docstring)."""
     import ray
-    import train
-    import train_rllib
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from carfollow import cluster
+    from carfollow import cluster, rllib
     from carfollow.sb3 import CarFollowSB3VecEnv
+    from carfollow.training import ENV_KWARGS, defaults, make_model
 
-    env_id, kwargs, n = "carfollow/Random-v0", train.ENV_KWARGS, 16
+    env_id, kwargs, n = "carfollow/Random-v0", ENV_KWARGS, 16
     results: dict[str, float] = {}
-    s = {"algo": "ppo", "env": env_id, "env_kwargs": kwargs, **train.DEFAULTS["ppo"], "n_envs": n}
-    model = train.make_model(s, VecMonitor(CarFollowSB3VecEnv.from_id(env_id, n, threads=1, **kwargs)), 0, None)
+    s = {**defaults("ppo", env_id), "n_envs": n}
+    model = make_model(s, VecMonitor(CarFollowSB3VecEnv.from_id(env_id, n, threads=1, **kwargs)), 0, None)
     _, callback = model._setup_learn(10**9, None)
 
     def sb3() -> int:
@@ -134,7 +133,7 @@ def sampling(seconds: float) -> dict[str, float]:
 
     def rllib_config(runners: int, native: bool, infos: dict[str, object] | None = None) -> object:
         env_kwargs = {**kwargs, **(infos or {})}
-        return train_rllib.algorithm_config("ppo", env_id, env_kwargs, runners, n, 0, {}, native=native)
+        return rllib.algorithm_config("ppo", env_id, env_kwargs, runners, n, 0, {}, native=native)
 
     for native, label in ((True, "native batch"), (False, "RLlib's loop of single envs")):
         runner = SingleAgentEnvRunner(config=rllib_config(0, native))

@@ -35,7 +35,8 @@ import numpy as np
 from carfollow import cluster
 from carfollow.benchmark import parse_policies
 from carfollow.env import merge_sections
-from carfollow.evaluation import METRICS, SEED0, TASKS, summarize
+from carfollow.evaluation import SEED0, TASKS
+from carfollow.metrics import METRICS, summarize
 from carfollow.registration import env_sections
 
 

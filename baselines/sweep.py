@@ -29,54 +29,18 @@ import csv
 import itertools
 import json
 import shutil
-import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import ray
-import ray.cloudpickle
-import train  # the sibling script: the run's settings, model and evaluation episodes
 from ray import tune
 from ray.tune.schedulers import ASHAScheduler
-from stable_baselines3.common.vec_env import VecMonitor
 
 from carfollow import cluster
 from carfollow.env import merge_sections
-from carfollow.sb3 import CarFollowSB3VecEnv
-
-# The trials run in Ray's workers, which import the package but not these scripts: they travel
-# by value with the trial function (this one too when it is imported rather than run).
-for _script in (train, sys.modules[__name__]):
-    if _script.__name__ != "__main__":
-        ray.cloudpickle.register_pickle_by_value(_script)
-
-METRIC = "eval_return"
-
-
-def trial(config: dict[str, Any]) -> None:
-    """One trial (Tune's function API): trains in chunks, reporting the evaluation after each."""
-    s = merge_sections(config["settings"], {"hyperparameters": config["hp"]})
-    seed, chunk, episodes = config["seed"], config["chunk"], config["eval_episodes"]
-    env = train.FixedSeeds(
-        VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], s["n_envs"], threads=1, **s["env_kwargs"])), seed
-    )
-    model = train.make_model(s, env, seed, None)
-    for _ in range(config["reports"]):
-        model.learn(total_timesteps=chunk, reset_num_timesteps=False)
-        returns = train.eval_returns("ppo", s["env"], s["env_kwargs"], episodes, policy=model)
-        with tempfile.TemporaryDirectory() as tmp:
-            model.save(Path(tmp) / "model.zip")
-            meta = {"algo": "ppo", "env_id": s["env"], "env_kwargs": s["env_kwargs"], "n_envs": s["n_envs"],
-                    "hyperparameters": s["hyperparameters"], "timesteps": model.num_timesteps,
-                    "seed": seed}  # fmt: skip
-            (Path(tmp) / "model.json").write_text(json.dumps(meta, indent=2, default=str))
-            tune.report(
-                {METRIC: float(np.mean(returns)), "timesteps": model.num_timesteps},
-                checkpoint=tune.Checkpoint.from_directory(tmp),
-            )
+from carfollow.training import TUNE_METRIC as METRIC
+from carfollow.training import defaults, parse_value, tune_trial
 
 
 def parse_grid(items: list[str]) -> dict[str, list[Any]]:
@@ -85,7 +49,7 @@ def parse_grid(items: list[str]) -> dict[str, list[Any]]:
         key, sep, values = item.partition("=")
         if not key or not sep or not values:
             raise SystemExit(f"--grid takes KEY=V1,V2,..., got {item!r}")
-        grid[key] = [train.parse_value(v) for v in values.split(",")]
+        grid[key] = [parse_value(v) for v in values.split(",")]
     return grid
 
 
@@ -106,9 +70,7 @@ def sweep(
     if reports < 1 or timesteps < reports:
         raise SystemExit(f"--reports must be in [1, --timesteps]; got {reports} reports of {timesteps} steps")
     out.mkdir(parents=True, exist_ok=True)
-    settings = merge_sections(
-        {"algo": "ppo", "env": env_id, "env_kwargs": train.ENV_KWARGS, **train.DEFAULTS["ppo"]}, {"n_envs": n_envs}
-    )
+    settings = merge_sections(defaults("ppo", env_id), {"n_envs": n_envs})
     space = {
         "settings": settings,
         "seed": tune.grid_search(seeds),
@@ -119,7 +81,7 @@ def sweep(
     }
     scheduler = ASHAScheduler(max_t=reports, grace_period=grace, reduction_factor=reduction_factor)
     tuner = tune.Tuner(
-        tune.with_resources(trial, {"cpu": 1}),
+        tune.with_resources(tune_trial, {"cpu": 1}),
         param_space=space,
         tune_config=tune.TuneConfig(metric=METRIC, mode="max", scheduler=scheduler),
         run_config=tune.RunConfig(name="tune", storage_path=str(out.resolve()), verbose=0),

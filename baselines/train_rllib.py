@@ -37,84 +37,13 @@ from typing import Any
 
 import numpy as np
 import ray
-import train  # the sibling script: the env, the evaluation episodes and the learning curve
-from ray.rllib.algorithms.ppo import PPOConfig
-from ray.rllib.algorithms.sac import SACConfig
-from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED_LIFETIME
 
 import carfollow
 from carfollow import cluster, rllib
-from carfollow.benchmark import DOMAIN_RANDOMIZATION
+from carfollow.conditions import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
-from carfollow.platoon import PLATOON_ARGS
-from carfollow.registration import KWARGS
-
-#: Per algorithm: envs per runner and ``config.training`` arguments, matched to train.py's SB3
-#: defaults where the two libraries have the same knob.
-DEFAULTS: dict[str, dict[str, Any]] = {
-    "ppo": {
-        "envs_per_runner": 16,
-        "training": {
-            "lr": 3e-4,
-            "train_batch_size_per_learner": 4096,
-            "minibatch_size": 512,
-            "num_epochs": 10,
-            "gamma": 0.99,
-            "lambda_": 0.95,
-            "clip_param": 0.2,
-            "entropy_coeff": 0.0,
-            "vf_loss_coeff": 0.5,
-            "grad_clip": 0.5,
-        },
-    },
-    "sac": {
-        "envs_per_runner": 4,
-        "training": {
-            "actor_lr": 3e-4,
-            "critic_lr": 3e-4,
-            "alpha_lr": 3e-4,
-            "gamma": 0.99,
-            "tau": 0.005,
-            "train_batch_size_per_learner": 256,
-            "num_steps_sampled_before_learning_starts": 10_000,
-            "replay_buffer_config": {"type": "PrioritizedEpisodeReplayBuffer", "capacity": 1_000_000},
-        },
-    },
-}
-CONFIGS = {"ppo": PPOConfig, "sac": SACConfig}
-
-
-def algorithm_config(
-    algo: str,
-    env_id: str,
-    env_kwargs: dict[str, Any],
-    num_env_runners: int,
-    envs_per_runner: int | None,
-    seed: int,
-    overrides: dict[str, Any],
-    multi_agent: bool = False,
-    native: bool = True,
-) -> Any:
-    """The RLlib config of a run (what ``--set`` does not override is ``DEFAULTS``)."""
-    d = DEFAULTS[algo]
-    config = CONFIGS[algo]()
-    if multi_agent:
-        if env_id != "carfollow/Platoon-v0":
-            raise SystemExit(f"--multi-agent trains a platoon's followers: --env carfollow/Platoon-v0, not {env_id}")
-        # Every follower an agent: the platoon's length from the id, not its agent index.
-        followers = {k: v for k, v in KWARGS[env_id].items() if k in PLATOON_ARGS and k != "agent_index"}
-        config = rllib.configure_platoon(config, {**followers, **env_kwargs})
-    else:
-        config = rllib.configure(config, env_id, env_kwargs, native=native)
-    return (
-        config.env_runners(
-            num_env_runners=num_env_runners, num_envs_per_env_runner=envs_per_runner or d["envs_per_runner"]
-        )
-        .training(**{**d["training"], **overrides})
-        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[256, 256], fcnet_activation="tanh"))
-        .debugging(seed=seed)
-    )
+from carfollow.training import ENV_KWARGS, eval_returns, learning_curve, parse_value, reference_return
 
 
 def run(
@@ -136,7 +65,7 @@ def run(
 ) -> Path:
     """Trains until ``timesteps`` environment steps are sampled; returns the saved policy."""
     out.mkdir(parents=True, exist_ok=True)
-    config = algorithm_config(
+    config = rllib.algorithm_config(
         algo_name, env_id, env_kwargs, num_env_runners, envs_per_runner, seed, overrides or {}, multi_agent, native
     )
     algo = config.build_algo()
@@ -149,7 +78,7 @@ def run(
             if steps >= next_eval or steps >= timesteps:
                 curve_steps.append(steps)
                 policy = rllib.RLlibPolicy(rllib.module_of(algo))
-                curve.append(train.eval_returns("rllib", env_id, env_kwargs, eval_episodes, policy))
+                curve.append(eval_returns("rllib", env_id, env_kwargs, eval_episodes, policy))
                 np.savez(out / "evaluations.npz", timesteps=np.array(curve_steps), results=np.stack(curve))
                 next_eval = steps + eval_every
                 if progress:
@@ -161,7 +90,7 @@ def run(
                 algo.save_to_path(str((out / "checkpoints" / f"step_{steps}").resolve()))
                 next_ckpt = steps + checkpoint_every
         elapsed = time.time() - t0
-        reference = train.reference_return(env_id, env_kwargs, min(eval_episodes, 8))
+        reference = reference_return(env_id, env_kwargs, min(eval_episodes, 8))
         meta = {
             "algo": f"rllib-{algo_name}",
             "env_id": env_id,
@@ -169,7 +98,7 @@ def run(
             "multi_agent": multi_agent,
             "num_env_runners": num_env_runners,
             "envs_per_runner": config.num_envs_per_env_runner,
-            "training": {**DEFAULTS[algo_name]["training"], **(overrides or {})},
+            "training": {**rllib.DEFAULTS[algo_name]["training"], **(overrides or {})},
             "timesteps": steps,
             "seed": seed,
             "train_seconds": round(elapsed, 1),
@@ -180,13 +109,13 @@ def run(
         path = rllib.save(algo, out, meta)
     finally:
         algo.stop()
-    train.learning_curve(out, reference)
+    learning_curve(out, reference)
     return path
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--algo", choices=sorted(DEFAULTS), default="ppo")
+    p.add_argument("--algo", choices=sorted(rllib.DEFAULTS), default="ppo")
     p.add_argument("--env", choices=list(carfollow.ENV_IDS), default="carfollow/Random-v0")
     p.add_argument("--address", default="local", help="local, auto, or ray://HOST:PORT (default local)")
     p.add_argument("--num-env-runners", type=int, default=2, help="env runners, one CPU each (default 2)")
@@ -203,7 +132,7 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=8, help="episodes per evaluation")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="environment steps between checkpoints")
     args = p.parse_args()
-    env_kwargs = train.ENV_KWARGS
+    env_kwargs = ENV_KWARGS
     if args.domain_randomization:
         env_kwargs = merge_sections(env_kwargs, DOMAIN_RANDOMIZATION)
     if args.env_kwargs:
@@ -213,7 +142,7 @@ def main() -> None:
         key, sep, value = item.partition("=")
         if not key or not sep:
             raise SystemExit(f"--set takes KEY=VALUE, got {item!r}")
-        overrides[key] = train.parse_value(value)
+        overrides[key] = parse_value(value)
     cluster.connect(args.address)
     path = run(
         args.algo, args.env, env_kwargs, args.timesteps, args.out, args.num_env_runners, args.num_envs_per_env_runner,

@@ -12,7 +12,9 @@ import pytest
 
 import carfollow
 from carfollow import benchmark
-from carfollow.evaluation import ANOTHER_VEHICLE, SERIES, episode_metrics, rollouts, summarize
+from carfollow.episode import Episode
+from carfollow.evaluation import ANOTHER_VEHICLE, rollouts
+from carfollow.metrics import SERIES, episode_metrics, summarize
 
 REQUIRED = ["nominal", "noisy_sensors", "sensor_delay", "actuator_lag", "heavy_vehicle", "model_mismatch",
             "wet", "snow", "ice", "all_combined"]  # fmt: skip
@@ -28,7 +30,7 @@ def test_episode_metrics_by_hand() -> None:
     series["ttc"] = np.array([np.inf, 5.0, 2.0, np.inf, np.inf, np.inf])
     series["dxr_dot_error"] = np.array([9.0, 9.0, 9.0, 9.0, 0.3, 0.4])
     series["observers_converged"] = np.array([0, 0, 0, 0, 3, 2])
-    m = episode_metrics(series, np.full(5, 0.05), "collision")
+    m = episode_metrics(Episode(series, np.full(5, 0.05), termination_reason="collision"))
     assert m["return"] == pytest.approx(0.25) and m["duration"] == pytest.approx(3.2)
     assert m["spacing_rms"] == pytest.approx(np.sqrt(25 / 5))
     assert m["max_abs_accel"] == 2.5 and m["min_ttc"] == 2.0
@@ -37,8 +39,8 @@ def test_episode_metrics_by_hand() -> None:
     s = summarize([m, {**m, "termination_reason": None, "return": 1.85}])
     assert s["collisions"] == 1 and s["failures"] == 0 and s["failures_by_reason"] == {"collision": 1}
     assert s["min_ttc"] == 2.0 and s["score"] == pytest.approx(100 * (0.25 + 1.85) / 2 / 3.2)
-    with pytest.raises(ValueError, match="T rewards"):
-        episode_metrics(series, np.zeros(3), None)
+    with pytest.raises(ValueError, match=r"T \+ 1 rows"):
+        episode_metrics(Episode(series, np.zeros(3)))
 
 
 def test_the_suite_names_every_condition_and_is_versioned() -> None:

@@ -45,6 +45,20 @@ def test_step_returns_python_types_and_documented_info(env_id: str) -> None:
     assert info["termination_reason"] is None
 
 
+def test_info_reports_the_leaders_acceleration_of_its_speed_profile() -> None:
+    # Stop and go: 36 to 60 km/h in the first 10 s, 60 to 0 km/h from 14 s to 22.33 s.
+    env = gym.make("carfollow/StopAndGo-v0")
+    policy = carfollow.SlidingModePolicy(env)
+    obs, _ = env.reset(seed=0)
+    seen = {}
+    for _ in range(1800):
+        obs, _, _, _, info = env.step(policy.predict(obs)[0])
+        seen[round(info["t"], 2)] = info["accel_leader"]
+    assert seen[5.0] == pytest.approx((60 - 36) / 3.6 / 10, rel=1e-12)
+    assert seen[12.0] == 0.0
+    assert seen[17.0] == pytest.approx(-60 / 3.6 / 8.33, rel=1e-12)
+
+
 def test_same_seed_same_numbers(env_id: str) -> None:
     def rollout(seed: int) -> list[np.ndarray]:
         env = gym.make(env_id, sensors={"lidar": {"noise_std": 0.05}})

@@ -134,6 +134,27 @@ def test_platoon_failure_names_the_follower() -> None:
     assert info["termination_reason"] == "collision"
 
 
+def test_termination_reason_is_the_rows_own_in_the_single_and_the_vector_env() -> None:
+    # Follower 3 (the agent) brakes hard; the headway PD behind at 0.3 s runs into it. The episode
+    # ends for everyone; the agent's own termination_reason is None in both envs, and failures
+    # names the follower whose failure it was.
+    kwargs = dict(followers=4, agent_index=3, platoon={"controller": "pd"}, spacing={"time_headway": 0.3})
+    env = carfollow.make("carfollow/Platoon-v0", **kwargs)
+    venv = carfollow.env.make_vec("carfollow/Platoon-v0", 1, **kwargs)
+    env.reset(seed=3)
+    venv.reset(seed=3)
+    brake = np.array([-1.0, 0.0], np.float32)
+    for _ in range(6000):
+        _, _, terminated, truncated, info = env.step(brake)
+        _, _, v_terminated, v_truncated, v_info = venv.step(brake[None])
+        assert (terminated, truncated) == (v_terminated[0], v_truncated[0])
+        assert info["termination_reason"] == v_info["termination_reason"][0]
+        if terminated or truncated:
+            break
+    assert terminated and info["termination_reason"] is None
+    assert info["failures"] == {"follower_4": "collision"}
+
+
 def test_platoon_vector_env_matches_single_envs() -> None:
     kwargs = dict(followers=3, agent_index=3)
     venv = gym.make_vec("carfollow/Platoon-v0", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
@@ -262,12 +283,12 @@ def test_time_domain_metrics_are_the_norms_of_the_run() -> None:
     m = string_stability.analyse(run)
     keep = run.t >= 10.0
     dt = run.t[1] - run.t[0]
-    e = run.rows["spacing_error"][:, keep]
+    e = run.rows("spacing_error")[:, keep]
     np.testing.assert_allclose(m["spacing_error_l2"], np.sqrt((e**2).sum(axis=1) * dt))
     np.testing.assert_allclose(m["spacing_error_linf"], np.abs(e).max(axis=1))
     assert m["ratios"]["spacing_error_l2"][0] == pytest.approx(m["spacing_error_l2"][1] / m["spacing_error_l2"][0])
-    # The leader's acceleration is its speed profile's: the brake at 3 m/s^2.
-    assert m["accel_linf"][0] == pytest.approx(3.0, rel=0.02)
+    # The leader's acceleration is its speed profile's (info's accel_leader): the brake at 3 m/s^2.
+    assert m["accel_linf"][0] == pytest.approx(3.0, rel=1e-12)
 
 
 def test_platoon_command_writes_its_report(tmp_path) -> None:

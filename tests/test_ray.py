@@ -107,7 +107,7 @@ def test_native_and_python_loop_runners_sample_the_same_episodes() -> None:
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
     def sample(native: bool) -> list[Any]:
-        config = train_rllib.algorithm_config("ppo", "carfollow/LaneChange-v0", KWARGS, 0, 3, 7, {}, native=native)
+        config = rllib.algorithm_config("ppo", "carfollow/LaneChange-v0", KWARGS, 0, 3, 7, {}, native=native)
         runner = SingleAgentEnvRunner(config=config)
         return runner.sample(num_timesteps=300, explore=False)
 
@@ -168,7 +168,7 @@ def test_sac_and_the_platoons_shared_policy_train_an_iteration(local_ray: None, 
     action, _ = load_model(str(path)).predict(np.zeros(len(carfollow.features("estimated")), np.float32))
     assert action.shape == (2,) and np.all(np.abs(action) <= 1)
     # Every follower of a platoon of four an agent, one module shared by all.
-    config = train_rllib.algorithm_config("ppo", "carfollow/Platoon-v0", KWARGS, 1, 1, 0, SMALL, multi_agent=True)
+    config = rllib.algorithm_config("ppo", "carfollow/Platoon-v0", KWARGS, 1, 1, 0, SMALL, multi_agent=True)
     algo = config.build_algo()
     try:
         result = algo.train()
@@ -179,8 +179,8 @@ def test_sac_and_the_platoons_shared_policy_train_an_iteration(local_ray: None, 
         assert rllib.SHARED_POLICY in result["learners"]
     finally:
         algo.stop()
-    with pytest.raises(SystemExit, match="--multi-agent trains a platoon"):
-        train_rllib.algorithm_config("ppo", "carfollow/Random-v0", KWARGS, 1, 1, 0, {}, multi_agent=True)
+    with pytest.raises(carfollow.ConfigError, match="multi_agent trains a platoon"):
+        rllib.algorithm_config("ppo", "carfollow/Random-v0", KWARGS, 1, 1, 0, {}, multi_agent=True)
 
 
 def test_a_two_trial_sweep_writes_its_table_and_the_best_model(local_ray: None, tmp_path: Path) -> None:

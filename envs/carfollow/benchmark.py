@@ -2,11 +2,12 @@
 nominal case and the ways the world departs from it), each played on the same held-out
 episodes by every policy, ranked in a leaderboard.
 
-Each condition is a set of configuration sections over the defaults. Every policy plays, in
-every condition, the held-out ``Random-v0`` episodes (seeds ``SEED0 ...``) and the paper's two
-maneuvers, over the native vector env. A saved model acts at its trained control rate and on
-its trained observation; everything else is the condition's. The built-in controllers believe
-the nominal car (``controller.model``), whatever the condition does to the plant.
+Each condition (:mod:`carfollow.conditions`) is a set of configuration sections over the
+defaults. Every policy plays, in every condition, the held-out ``Random-v0`` episodes (seeds
+``SEED0 ...``) and the paper's two maneuvers, over the native vector env. A saved model acts at
+its trained control rate and on its trained observation; everything else is the condition's. The
+built-in controllers believe the nominal car (``controller.model``), whatever the condition does
+to the plant.
 
 Scores: ``score`` is the return per second of episode in percent (100: every second driven
 without cost; a failure's penalty can make it negative), averaged over the episodes. Several
@@ -23,7 +24,6 @@ import json
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +31,11 @@ import numpy as np
 from tqdm import tqdm
 
 from carfollow import cluster
+from carfollow.conditions import CONDITIONS, DOMAIN_RANDOMIZATION, Condition
 from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
-from carfollow.evaluation import RECORDED, SEED0, summarize
+from carfollow.evaluation import RECORDED, SEED0
+from carfollow.metrics import iqm, score, summarize
 from carfollow.policies import POLICIES, is_model
 from carfollow.registration import env_sections
 
@@ -52,121 +54,6 @@ __all__ = [
 #: compare.
 SUITE_VERSION = 1
 
-
-@dataclass(frozen=True)
-class Condition:
-    """A named departure from the nominal world."""
-
-    description: str
-    sections: Mapping[str, Any]
-
-
-#: Automotive sensors at their usual rates with noise (1 sigma): radar-like gap and leader speed
-#: at 20 Hz, camera and stereo vision at 30 Hz, odometry and IMU at 100 Hz.
-NOISY_SENSORS = {
-    "leader_speed": {"noise_std": 0.1, "rate_hz": 20},
-    "follower_speed": {"noise_std": 0.02, "rate_hz": 100},
-    "heading": {"noise_std": 0.002, "rate_hz": 100},
-    "yaw_rate": {"noise_std": 0.002, "rate_hz": 100},
-    "lateral_speed": {"noise_std": 0.02, "rate_hz": 100},
-    "lidar": {"noise_std": 0.1, "rate_hz": 20},
-    "camera": {"noise_std": 0.05, "rate_hz": 30},
-    "stereo": {"noise_std": 0.005, "rate_hz": 30},
-}
-#: Perception latency: radar-like 80 ms, camera pipelines 100 ms.
-SENSOR_DELAYS = {
-    "leader_speed": {"delay": 0.08},
-    "lidar": {"delay": 0.08},
-    "camera": {"delay": 0.1},
-    "stereo": {"delay": 0.1},
-}
-#: A production ACC's powertrain and an electric power steering.
-ACTUATOR_LAGS = {"torque_lag": 0.3, "steering_lag": 0.1, "steering_rate_max": 0.5, "dead_time": 0.05}
-NOMINAL_MODEL = {"mass": 1500.0, "yaw_inertia": 2500.0, "effective_inertia": 500.0}
-HEAVY = {"mass": 2000.0, "yaw_inertia": 3300.0, "effective_inertia": 2000.0 / 1500.0 * 500.0}
-MISMATCHED_MODEL = {
-    "mass": 1300.0,
-    "effective_inertia": 1300.0 / 1500.0 * 500.0,
-    "cornering_front": 52_000.0,
-    "cornering_rear": 52_000.0,
-}
-
-
-def _surface(name: str) -> dict[str, Any]:
-    return {"vehicle": {"tire_model": "pacejka"}, "road": {"surface": name}}
-
-
-def _combined(*parts: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for p in parts:
-        out = merge_sections(out, dict(p))
-    return out
-
-
-_base: dict[str, Condition] = {
-    "nominal": Condition("the paper's world: linear tires, ideal sensors and actuators", {}),
-    "noisy_sensors": Condition(
-        "sensor noise at automotive rates (gap 0.1 m and leader speed 0.1 m/s at 20 Hz, camera 5 cm and "
-        "stereo 5 mrad at 30 Hz, odometry and IMU at 100 Hz)",
-        {"sensors": NOISY_SENSORS},
-    ),
-    "sensor_delay": Condition(
-        "perception latency: gap and leader speed 80 ms, camera and stereo 100 ms", {"sensors": SENSOR_DELAYS}
-    ),
-    "actuator_lag": Condition(
-        "torque lag 0.3 s, steering lag 0.1 s, steering rate <= 0.5 rad/s, 50 ms dead time",
-        {"actuators": ACTUATOR_LAGS},
-    ),
-    "heavy_vehicle": Condition(
-        "a 2000 kg car (Iz 3300 kg m^2, inertia scaled) with the same brakes and engine; the controllers "
-        "believe the nominal 1500 kg",
-        {"vehicle": HEAVY, "controller": {"model": NOMINAL_MODEL}},
-    ),
-    "model_mismatch": Condition(
-        "the controllers believe a car 200 kg lighter with tires 30% stiffer than the plant",
-        {"controller": {"model": MISMATCHED_MODEL}},
-    ),
-    "wet": Condition("Magic Formula tires on a wet road (peak mu 0.82)", _surface("wet")),
-    "snow": Condition("Magic Formula tires on packed snow (peak mu 0.3)", _surface("snow")),
-    "ice": Condition("Magic Formula tires on ice (peak mu 0.1)", _surface("ice")),
-}
-
-#: The suite: name -> condition, in leaderboard order.
-CONDITIONS: dict[str, Condition] = {
-    **_base,
-    "all_combined": Condition(
-        "noisy and delayed sensors, lagging actuators, the heavy car, the mismatched model and a wet road",
-        _combined(
-            *(_base[k].sections for k in ("noisy_sensors", "sensor_delay", "actuator_lag")),
-            {"vehicle": HEAVY, "controller": {"model": MISMATCHED_MODEL}},
-            _surface("wet"),
-        ),  # fmt: skip
-    ),
-}
-
-#: Domain randomisation over ranges that span the suite's conditions, for training
-#: (``baselines/train.py --domain-randomization``): friction tires on any of the four surfaces,
-#: the noisy sensors' rates with their noise scaled by 0 to 1.5 (and in a quarter of the
-#: episodes the paper's ideal sensors), perception delays up to 120 ms, torque and steering
-#: lags, dead time and steering rate limits, and the car's mass, yaw inertia and tires.
-DOMAIN_RANDOMIZATION: dict[str, Any] = {
-    "vehicle": {"tire_model": "pacejka"},
-    "sensors": NOISY_SENSORS,
-    "randomize": {
-        "mass": [1300.0, 2100.0],
-        "yaw_inertia": [2200.0, 3500.0],
-        "cornering_front": [32_000.0, 52_000.0],
-        "cornering_rear": [32_000.0, 52_000.0],
-        "surfaces": ["dry", "wet", "snow", "ice"],
-        "sensor_noise_scale": [0.0, 1.5],
-        "sensor_delay": [0.0, 0.12],
-        "torque_lag": [0.0, 0.4],
-        "steering_lag": [0.0, 0.15],
-        "dead_time": [0.0, 0.08],
-        "steering_rate_max": [0.4, 3.0],
-        "ideal_sensors": 0.25,
-    },
-}
 
 #: The paper's maneuvers played in every condition beside the random episodes.
 MANEUVERS = ("lane_change", "stop_and_go")
@@ -217,7 +104,7 @@ def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
 
 
 def _scores(eps: Sequence[Mapping[str, Any]]) -> np.ndarray:
-    return np.array([100.0 * e["return"] / e["duration"] for e in eps])
+    return np.array([score(e) for e in eps])
 
 
 def _interval(scores: np.ndarray) -> dict[str, Any]:
@@ -243,17 +130,10 @@ def _aggregate(runs: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
     scores = np.stack([_scores(r) for r in runs])
     out["runs"] = len(runs)
     out["score_per_run"] = [float(s.mean()) for s in scores]
-    out["iqm"] = float(_iqm(scores.ravel()))
+    out["iqm"] = iqm(scores)
     if len(runs) > 1:
         out["interval"] = _interval(scores)
     return out
-
-
-def _iqm(x: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50%, cut as scipy's ``trim_mean(x, 0.25)``
-    (which rliable uses) cuts it."""
-    cut = int(0.25 * len(x))
-    return float(np.mean(np.sort(x)[cut : len(x) - cut]))
 
 
 def run(

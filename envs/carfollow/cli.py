@@ -47,25 +47,12 @@ import carfollow
 from carfollow import _core
 from carfollow.env import merge_sections
 from carfollow.episode import Episode, run_episode
+from carfollow.metrics import OBSERVERS, observer_rms
 from carfollow.policies import SlidingModePolicy, make_policy, model_env_kwargs
 
 __all__ = ["main", "reproduce"]
 
 MANEUVERS = {"lane_change": "carfollow/LaneChange-v0", "stop_and_go": "carfollow/StopAndGo-v0"}
-
-
-def _rms_after(ep: Episode, est: str, true: str, t0: float = 3.0) -> float:
-    t = ep.column("t")
-    err = (ep.column(est) - ep.column(true))[t >= t0]
-    return float(np.sqrt(np.mean(err**2)))
-
-
-OBSERVERS = [
-    ("dxr'", "dxr_dot_est", "dxr_dot_true", "m/s"),
-    ("dyr'", "dyr_dot_est", "dyr_dot_true", "m/s"),
-    ("psi_r'", "psi_r_dot_est", "psi_r_dot_true", "rad/s"),
-    ("leader yaw rate", "yaw_rate_leader_est", "yaw_rate_leader_true", "rad/s"),
-]
 
 
 def reproduce(out: Path, progress: bool = True) -> dict[str, Any]:
@@ -83,7 +70,7 @@ def reproduce(out: Path, progress: bool = True) -> dict[str, Any]:
         ep.write_csv(out / f"{scenario}.csv")
         metrics[scenario] = {
             "checks": _core.paper_check(scenario, ep.array()),
-            "observer_rms_after_3s": {name: _rms_after(ep, e, t) for name, e, t, _ in OBSERVERS},
+            "observer_rms_after_3s": observer_rms(ep, 3.0),
             "return": ep.episode_return,
             "termination_reason": ep.termination_reason,
         }
@@ -106,9 +93,8 @@ def metrics_markdown(metrics: dict[str, Any]) -> str:
             name = c["name"].replace("|", "\\|")
             lines.append(f"| {name} | {c['bound']} | {c['value']:.4g} | {'pass' if c['pass'] else '**FAIL**'} |")
         lines += ["", "| observer (rms error after 3 s) | value |", "|---|---:|"]
-        units = {name: unit for name, _, _, unit in OBSERVERS}
         for name, v in m["observer_rms_after_3s"].items():
-            lines.append(f"| {name} | {v:.3g} {units[name]} |")
+            lines.append(f"| {name} | {v:.3g} {OBSERVERS[name][1]} |")
         lines += ["", f"Return: {m['return']:.2f}; ended by: {m['termination_reason'] or 'the scenario end'}.", ""]
     return "\n".join(lines)
 
@@ -130,7 +116,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     ep = run_episode(env, policy, seed=args.seed, progress=None if args.quiet else args.env)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     ep.write_csv(args.out)
-    steps = len(ep.rows) - 1
+    steps = ep.steps
     print(
         f"{args.env} seed {args.seed} policy {args.policy}: return {ep.episode_return:.3f} over {steps} steps, "
         f"ended by {ep.termination_reason or 'the scenario end'}; wrote {args.out}"

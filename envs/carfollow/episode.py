@@ -1,10 +1,15 @@
-"""One episode of one env, recorded step by step: what ``carfollow reproduce`` and
-``carfollow simulate`` write and plot."""
+"""The one record of an episode in Python: a follower's diagnostics at every control step, the
+reward and action of each step and why it ended (:class:`Episode`). Every report reads it: the
+evaluation and the benchmark (built from the vector env's outputs), ``carfollow reproduce`` and
+``carfollow simulate`` (:func:`run_episode`, through the public env API), the string-stability
+analysis and the recorded-driver baseline (from the core's record, :meth:`Episode.from_core`).
+:mod:`carfollow.metrics` computes every metric of it."""
 
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,65 +25,118 @@ __all__ = ["Episode", "run_episode"]
 
 @dataclass
 class Episode:
-    """One episode: a row of ``INFO_FIELDS`` per control step (the first is the reset state),
-    the action and reward that led to each row (the first row has none: NaN), and, for the
-    reference controller, its internal signals at each row."""
+    """One follower's episode of ``T`` control steps.
 
-    rows: list[list[float]] = field(default_factory=list)
-    actions: list[list[float]] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
-    traces: list[list[float]] = field(default_factory=list)
+    ``series[name]`` holds diagnostic ``name`` (of ``carfollow.INFO_FIELDS``; a subset where
+    only some were recorded) at every step, shape ``(T + 1,)``, the first the reset state;
+    ``rewards`` the ``T`` rewards; ``actions`` the ``(T, 2)`` normalized actions (NaN where not
+    recorded: a recorded driver's); ``traces`` the reference controller's internal signals
+    (``(T + 1, len(TRACE_FIELDS))``) when it drove."""
+
+    series: dict[str, np.ndarray]
+    rewards: np.ndarray
+    actions: np.ndarray | None = None
+    traces: np.ndarray | None = None
     termination_reason: str | None = None
 
-    def array(self) -> np.ndarray:
-        return np.asarray(self.rows, dtype=np.float64)
+    @classmethod
+    def from_rows(
+        cls,
+        rows: Any,
+        rewards: Any,
+        actions: Any = None,
+        reason: str | None = None,
+        traces: Any = None,
+    ) -> Episode:
+        """An episode from its rows of every diagnostic, ``(T + 1, len(INFO_FIELDS))``."""
+        rows = np.asarray(rows, dtype=np.float64)
+        series = {name: rows[:, j] for j, name in enumerate(_core.INFO_FIELDS)}
+        return cls(
+            series,
+            np.asarray(rewards, dtype=np.float64),
+            None if actions is None else np.asarray(actions, dtype=np.float64),
+            None if traces is None else np.asarray(traces, dtype=np.float64),
+            reason,
+        )
 
-    def column(self, name: str) -> np.ndarray:
-        return self.array()[:, _core.INFO_FIELDS.index(name)]
+    @classmethod
+    def from_core(cls, record: tuple[np.ndarray, np.ndarray, np.ndarray, str | None], follower: int = 0) -> Episode:
+        """Follower ``follower``'s episode in a record of the core (``CoreEnv.run_autopilots``,
+        ``CoreEnv.replay_recorded``); the record's reason is the first failure of the string,
+        the follower's own is its last row's."""
+        rows, rewards, actions, _ = record
+        own = int(rows[-1, follower, _core.INFO_FIELDS.index("termination_code")])
+        reason = _core.TERMINATION_REASONS[own - 1] if own else None
+        return cls.from_rows(rows[:, follower], rewards[:, follower], actions[:, follower], reason)
+
+    @property
+    def steps(self) -> int:
+        return len(self.rewards)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.series["t"]
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
 
     @property
     def episode_return(self) -> float:
-        return float(np.nansum(self.rewards))
+        return float(np.sum(self.rewards))
+
+    def column(self, name: str) -> np.ndarray:
+        """Diagnostic ``name`` at every step (the reset state first)."""
+        if name not in self.series:
+            raise KeyError(f"{name!r} was not recorded; this episode has {sorted(self.series)}")
+        return self.series[name]
+
+    def array(self) -> np.ndarray:
+        """The rows of every diagnostic, ``(T + 1, len(INFO_FIELDS))``."""
+        return np.column_stack([self.column(name) for name in _core.INFO_FIELDS])
 
     def write_csv(self, path: Path) -> None:
+        """One row per step: the diagnostics, the reward and action that led to it (NaN in the
+        first row) and, for the reference controller, its internal signals."""
+        n = self.steps + 1
+        rewards = np.concatenate([[np.nan], self.rewards])
+        taken = self.actions if self.actions is not None else np.full((n - 1, 2), np.nan)
+        actions = np.vstack([np.full((1, 2), np.nan), taken])
         with path.open("w", newline="") as f:
             w = csv.writer(f)
-            trace_cols = list(TRACE_FIELDS) if self.traces else []
+            trace_cols = list(TRACE_FIELDS) if self.traces is not None else []
             w.writerow([*_core.INFO_FIELDS, "reward", "action_torque", "action_steering", *trace_cols])
-            for k, row in enumerate(self.rows):
-                trace = self.traces[k] if self.traces else []
-                w.writerow([*row, self.rewards[k], *self.actions[k], *trace])
-
-
-def _row(info: dict[str, Any]) -> list[float]:
-    return [float(info[k]) for k in _core.INFO_FIELDS]
+            rows = self.array()
+            for k in range(n):
+                trace = list(self.traces[k]) if self.traces is not None else []
+                w.writerow([*rows[k], rewards[k], *actions[k], *trace])
 
 
 def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int, progress: str | None = None) -> Episode:
     """Runs ``policy`` on ``env`` from ``reset(seed=seed)`` to the end of the episode."""
-    ep = Episode()
+
+    def row(info: Mapping[str, Any]) -> list[float]:
+        return [float(info[k]) for k in _core.INFO_FIELDS]
+
     obs, info = env.reset(seed=seed)
     if hasattr(policy, "reset"):
         policy.reset()
-    ep.rows.append(_row(info))
-    ep.actions.append([np.nan, np.nan])
-    ep.rewards.append(np.nan)
+    rows, rewards, actions, traces = [row(info)], [], [], []
     total = env.spec.max_episode_steps if env.spec is not None else None
     traced = isinstance(policy, SlidingModePolicy)
     with tqdm(total=total, desc=progress, unit="step", disable=progress is None, leave=False) as bar:
         while True:
             action, _ = policy.predict(obs, deterministic=True)
             if traced:
-                ep.traces.append(list(policy.last_trace[0]))
+                traces.append(list(policy.last_trace[0]))
             obs, reward, terminated, truncated, info = env.step(action)
-            ep.rows.append(_row(info))
-            ep.actions.append([float(a) for a in np.asarray(action).reshape(2)])
-            ep.rewards.append(float(reward))
+            rows.append(row(info))
+            actions.append([float(a) for a in np.asarray(action).reshape(2)])
+            rewards.append(float(reward))
             bar.update()
             if terminated or truncated:
                 break
     if traced:  # the controller's signals at the final state, for plots
         policy.predict(obs)
-        ep.traces.append(list(policy.last_trace[0]))
-    ep.termination_reason = info["termination_reason"]
-    return ep
+        traces.append(list(policy.last_trace[0]))
+    return Episode.from_rows(rows, rewards, actions, info["termination_reason"], traces if traced else None)

@@ -49,9 +49,11 @@ def platoon_section(kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def _check_agent(followers: Any, agent_index: Any) -> None:
-    if not isinstance(followers, (int, np.integer)) or not 1 <= followers <= _core.MAX_FOLLOWERS:
-        raise ConfigError(f"platoon.followers = {followers!r} is out of range; allowed: [1, {_core.MAX_FOLLOWERS}]")
-    if not isinstance(agent_index, (int, np.integer)) or not 1 <= agent_index <= followers:
+    """What only an env with an agent asks of its arguments: an agent's follower, one of
+    ``followers`` (the core validates the platoon section itself, ``followers`` included, and
+    allows ``agent_index = 0``: no agent)."""
+    counted = isinstance(followers, (int, np.integer)) and 1 <= followers <= _core.MAX_FOLLOWERS
+    if counted and (not isinstance(agent_index, (int, np.integer)) or not 1 <= agent_index <= followers):
         raise ConfigError(
             f"platoon.agent_index = {agent_index!r} is out of range; allowed: [1, followers = {followers}]"
         )
@@ -94,9 +96,8 @@ class PlatoonParallelEnv(_Parallel):  # type: ignore[misc]
     def __init__(
         self, followers: int = 4, scenario: str = "random", render_mode: str | None = None, **sections: Any
     ) -> None:
-        _check_agent(followers, 1)
         observation = sections.pop("observation", "estimated")
-        sections = platoon_section({**sections, "followers": int(followers), "agent_index": None})
+        sections = platoon_section({**sections, "followers": followers, "agent_index": None})
         # One single env of the pair's kind does the configuration, rendering and state.
         self._env = CarFollowEnv(scenario=scenario, observation=observation, render_mode=render_mode, **sections)
         self._core = self._env._core
@@ -196,7 +197,9 @@ class PlatoonEnv(CarFollowEnv):
     observes and acts as the pair env's follower; its reward is the pair's plus
     ``string_weight`` times the mean capped spacing cost of the cars behind it (in the spirit of
     Flow's wave attenuation, with dynamic cars): a car that damps a wave earns what those behind
-    it save. A failure anywhere in the string ends the episode; ``info["failures"]`` names whose.
+    it save. A failure anywhere in the string ends the episode; ``info["failures"]`` names whose,
+    and ``info["termination_reason"]`` is the agent's own (None when another car's failure ended
+    it), as the vector env's rows and the PettingZoo env's agents report theirs.
     Rendering shows the whole string.
 
     Arguments: ``followers`` (default 4), ``agent_index`` (1-based, default 2), ``string_weight``

@@ -44,20 +44,25 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.algorithms.sac import SACConfig
+from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 from carfollow._core import INFO_FIELDS, PARAM_FIELDS
 from carfollow.env import make, make_vec
 from carfollow.errors import ConfigError
-from carfollow.platoon import platoon_env
+from carfollow.platoon import PLATOON_ARGS, platoon_env
 from carfollow.policies import RLLIB_SUFFIX
-from carfollow.registration import ENV_IDS
+from carfollow.registration import ENV_IDS, KWARGS
 
 __all__ = [
+    "DEFAULTS",
     "SHARED_POLICY",
     "EnvCreator",
     "PlatoonCreator",
     "RLlibPolicy",
+    "algorithm_config",
     "configure",
     "configure_platoon",
     "load",
@@ -272,3 +277,70 @@ def load(path: str | Path) -> RLlibPolicy:
     if not p.is_dir():
         raise ConfigError(f"no RLlib policy at {path} (a directory written by carfollow.rllib.save)")
     return RLlibPolicy(RLModule.from_checkpoint(str(p.resolve())))
+
+
+#: Per algorithm: envs per runner and ``config.training`` arguments, matched to train.py's SB3
+#: defaults where the two libraries have the same knob.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "ppo": {
+        "envs_per_runner": 16,
+        "training": {
+            "lr": 3e-4,
+            "train_batch_size_per_learner": 4096,
+            "minibatch_size": 512,
+            "num_epochs": 10,
+            "gamma": 0.99,
+            "lambda_": 0.95,
+            "clip_param": 0.2,
+            "entropy_coeff": 0.0,
+            "vf_loss_coeff": 0.5,
+            "grad_clip": 0.5,
+        },
+    },
+    "sac": {
+        "envs_per_runner": 4,
+        "training": {
+            "actor_lr": 3e-4,
+            "critic_lr": 3e-4,
+            "alpha_lr": 3e-4,
+            "gamma": 0.99,
+            "tau": 0.005,
+            "train_batch_size_per_learner": 256,
+            "num_steps_sampled_before_learning_starts": 10_000,
+            "replay_buffer_config": {"type": "PrioritizedEpisodeReplayBuffer", "capacity": 1_000_000},
+        },
+    },
+}
+CONFIGS = {"ppo": PPOConfig, "sac": SACConfig}
+
+
+def algorithm_config(
+    algo: str,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    num_env_runners: int,
+    envs_per_runner: int | None,
+    seed: int,
+    overrides: dict[str, Any],
+    multi_agent: bool = False,
+    native: bool = True,
+) -> Any:
+    """The RLlib config of a run (what ``--set`` does not override is ``DEFAULTS``)."""
+    d = DEFAULTS[algo]
+    config = CONFIGS[algo]()
+    if multi_agent:
+        if env_id != "carfollow/Platoon-v0":
+            raise ConfigError(f"multi_agent trains a platoon's followers: --env carfollow/Platoon-v0, not {env_id}")
+        # Every follower an agent: the platoon's length from the id, not its agent index.
+        followers = {k: v for k, v in KWARGS[env_id].items() if k in PLATOON_ARGS and k != "agent_index"}
+        config = configure_platoon(config, {**followers, **env_kwargs})
+    else:
+        config = configure(config, env_id, env_kwargs, native=native)
+    return (
+        config.env_runners(
+            num_env_runners=num_env_runners, num_envs_per_env_runner=envs_per_runner or d["envs_per_runner"]
+        )
+        .training(**{**d["training"], **overrides})
+        .rl_module(model_config=DefaultModelConfig(fcnet_hiddens=[256, 256], fcnet_activation="tanh"))
+        .debugging(seed=seed)
+    )

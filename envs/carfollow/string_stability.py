@@ -27,10 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from carfollow import _core
 from carfollow.env import CarFollowEnv, merge_sections
+from carfollow.episode import Episode
+from carfollow.metrics import l2, linf
 
-__all__ = ["SWEEP_HZ", "Run", "analyse", "metrics_markdown", "plot", "simulate", "study", "sweep", "write"]
+__all__ = ["COLUMNS", "SWEEP_HZ", "Run", "analyse", "metrics_markdown", "plot", "simulate", "study", "sweep", "write"]
 
 #: The frequencies of the sweep [Hz], log-spaced over the band where traffic waves live.
 SWEEP_HZ = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0)
@@ -48,45 +49,39 @@ TOLERANCE = 1e-3
 E_FLOOR = 0.01
 RELATIVE_FLOOR = 0.05
 
-_COLUMNS = (
-    "t",
-    "gap",
-    "spacing_error",
-    "vx_leader",
-    "vx_follower",
-    "accel",
-    "x_follower",
-    "x_leader",
-    "termination_code",
-)
+#: The diagnostics written to ``platoon.csv``, a row per follower and step.
+COLUMNS = ("t", "gap", "spacing_error", "vx_leader", "vx_follower", "accel", "x_follower", "x_leader")
 
 
 @dataclass
 class Run:
-    """One episode of a platoon: ``rows[name]`` is ``(followers, steps)`` for each column of
-    ``_COLUMNS`` (``t`` and the leader's columns repeat across followers)."""
+    """One excitation episode of a platoon: every follower's record (the first behind the
+    leader first; each also reads its predecessor, the leader for the first), the configuration
+    it ran and, if it ended early, whose failure ended it."""
 
-    rows: dict[str, np.ndarray]
+    episodes: list[Episode]
     config: dict[str, Any]
     failure: str | None
 
     @property
     def t(self) -> np.ndarray:
-        return np.asarray(self.rows["t"][0])
+        return self.episodes[0].t
 
     @property
     def followers(self) -> int:
-        return int(self.rows["gap"].shape[0])
+        return len(self.episodes)
+
+    def rows(self, name: str) -> np.ndarray:
+        """``(followers, steps)``: diagnostic ``name`` of every follower."""
+        return np.stack([ep.column(name) for ep in self.episodes])
 
     def speeds(self) -> np.ndarray:
         """``(followers + 1, steps)``: the leader's speed, then each follower's."""
-        return np.vstack([self.rows["vx_leader"][:1], self.rows["vx_follower"]])
+        return np.vstack([self.episodes[0].column("vx_leader"), self.rows("vx_follower")])
 
     def accels(self) -> np.ndarray:
-        """``(followers + 1, steps)``: the leader's acceleration (differentiated), then each
-        follower's (as the core reports it)."""
-        lead = np.gradient(self.rows["vx_leader"][0], self.t)
-        return np.asarray(np.vstack([lead, self.rows["accel"]]))
+        """``(followers + 1, steps)``: the leader's acceleration, then each follower's."""
+        return np.vstack([self.episodes[0].column("accel_leader"), self.rows("accel")])
 
 
 def _sections(followers: int, sections: dict[str, Any]) -> dict[str, Any]:
@@ -96,24 +91,14 @@ def _sections(followers: int, sections: dict[str, Any]) -> dict[str, Any]:
 
 def simulate(followers: int, sections: dict[str, Any], seed: int = 0) -> Run:
     """One excitation episode of ``followers`` followers with the configuration ``sections``
-    (``excitation``, ``spacing``, ``platoon.controller``, ``actuators``, ...)."""
+    (``excitation``, ``spacing``, ``platoon.controller``, ``actuators``, ...), played to its end
+    in the core."""
     env = CarFollowEnv(scenario="excitation", **_sections(followers, sections))
-    core = env._core
-    core.reset(seed)
-    cols = [_core.INFO_FIELDS.index(c) for c in _COLUMNS]
-    frames = [core.rows_now()[1][:, cols]]
-    zeros = np.zeros((followers, 2))
-    terminated = truncated = False
-    while not (terminated or truncated):
-        _, _, terminated, truncated, info, _ = core.step_rows(zeros)
-        frames.append(info[:, cols])
-    data = np.stack(frames, axis=2)  # (followers, columns, steps)
-    rows = {c: data[:, j, :] for j, c in enumerate(_COLUMNS)}
-    failure = None
-    if terminated:
-        codes = rows["termination_code"][:, -1].astype(int)
-        failure = ", ".join(f"follower {i + 1}: {_core.TERMINATION_REASONS[c - 1]}" for i, c in enumerate(codes) if c)
-    return Run(rows, env.config, failure)
+    env._core.reset(seed)
+    record = env._core.run_autopilots()
+    episodes = [Episode.from_core(record, i) for i in range(followers)]
+    failed = [f"follower {i + 1}: {ep.termination_reason}" for i, ep in enumerate(episodes) if ep.termination_reason]
+    return Run(episodes, env.config, ", ".join(failed) if record[3] else None)
 
 
 def _ratios(norms: list[float], gate: list[float], floor: float) -> list[float | None]:
@@ -131,12 +116,10 @@ def analyse(run: Run) -> dict[str, Any]:
     """The time-domain string-stability metrics of an excitation run (after ``settle``)."""
     keep = run.t >= run.config["excitation"]["settle"]
     dt = float(run.t[1] - run.t[0])
-    e = run.rows["spacing_error"][:, keep]
+    e = run.rows("spacing_error")[:, keep]
     a = run.accels()[:, keep]
-    e2 = [float(np.sqrt(np.sum(x**2) * dt)) for x in e]
-    einf = [float(np.max(np.abs(x))) for x in e]
-    a2 = [float(np.sqrt(np.sum(x**2) * dt)) for x in a]
-    ainf = [float(np.max(np.abs(x))) for x in a]
+    e2, einf = [l2(x, dt) for x in e], [linf(x) for x in e]
+    a2, ainf = [l2(x, dt) for x in a], [linf(x) for x in a]
     a_floor = RELATIVE_FLOOR * ainf[0]
     ratios = {
         "spacing_error_l2": _ratios(e2, einf, E_FLOOR),  # follower 2 over 1, 3 over 2, ...
@@ -259,18 +242,19 @@ def plot(run: Run, m: dict[str, Any], path: Path) -> None:
     n, t = run.followers, run.t
     colors = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, n))
     fig, ax = plt.subplots(2, 2, figsize=(12, 8), layout="constrained")
-    ax[0, 0].plot(t, run.rows["vx_leader"][0], color="k", lw=1.5, label="leader")
+    ax[0, 0].plot(t, run.episodes[0].column("vx_leader"), color="k", lw=1.5, label="leader")
     for i in range(n):
-        ax[0, 0].plot(t, run.rows["vx_follower"][i], color=colors[i], lw=1, label=f"{i + 1}" if n <= 10 else None)
-        ax[0, 1].plot(t, run.rows["spacing_error"][i], color=colors[i], lw=1)
+        label = f"{i + 1}" if n <= 10 else None
+        ax[0, 0].plot(t, run.episodes[i].column("vx_follower"), color=colors[i], lw=1, label=label)
+        ax[0, 1].plot(t, run.episodes[i].column("spacing_error"), color=colors[i], lw=1)
     ax[0, 0].set(xlabel="t [s]", ylabel="speed [m/s]", title="speeds")
     ax[0, 0].legend(fontsize=7, ncol=2)
     ax[0, 1].set(xlabel="t [s]", ylabel="e_i = d_i - (r + h v_i) [m]", title="spacing errors")
     # Time-space diagram in a frame moving at the cruise speed: waves travel down the string.
     v0 = run.config["excitation"]["speed"]
-    ax[1, 0].plot(t, run.rows["x_leader"][0] - v0 * t, color="k", lw=1.5)
+    ax[1, 0].plot(t, run.episodes[0].column("x_leader") - v0 * t, color="k", lw=1.5)
     for i in range(n):
-        ax[1, 0].plot(t, run.rows["x_follower"][i] - v0 * t, color=colors[i], lw=1)
+        ax[1, 0].plot(t, run.episodes[i].column("x_follower") - v0 * t, color=colors[i], lw=1)
     ax[1, 0].set(xlabel="t [s]", ylabel=f"x - {v0:g} t [m]", title="time-space diagram (moving frame)")
     s = m.get("sweep")
     if s:
@@ -297,9 +281,9 @@ def write(run: Run, m: dict[str, Any], out: Path) -> list[Path]:
     paths[0].write_text(json.dumps(m, indent=2, allow_nan=True) + "\n")
     paths[1].write_text(metrics_markdown(m))
     plot(run, m, paths[2])
-    names = [c for c in _COLUMNS if c != "termination_code"]
+    names = list(COLUMNS)
     table = np.column_stack(
-        [np.repeat(np.arange(1, run.followers + 1), run.t.size)] + [run.rows[c].ravel() for c in names]
+        [np.repeat(np.arange(1, run.followers + 1), run.t.size)] + [run.rows(c).ravel() for c in names]
     )
     np.savetxt(paths[3], table, delimiter=",", header=",".join(["follower", *names]), comments="", fmt="%.9g")
     return paths

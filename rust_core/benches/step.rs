@@ -9,10 +9,11 @@
 use std::hint::black_box;
 
 use carfollow_core::batch::{Batch, BatchBuffers};
-use carfollow_core::scenario::ScenarioName;
-use carfollow_core::actuator::ActuatorParams;
-use carfollow_core::sensors::Channel;
-use carfollow_core::tire::{Surface, TireModel};
+use carfollow_core::leader::ScenarioName;
+use carfollow_core::model::actuator::ActuatorParams;
+use carfollow_core::sensing::sensors::Channel;
+use carfollow_core::model::tire::TireModel;
+use carfollow_core::road::Surface;
 use carfollow_core::{Config, Task};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 

@@ -9,8 +9,9 @@
 use std::io::Write;
 use std::process::ExitCode;
 
-use carfollow_core::paper::{Trace, check, run_reference};
+use carfollow_core::paper::{check, run_reference};
 use carfollow_core::task::INFO_FIELDS;
+use carfollow_core::task::record::{OBSERVERS, Record};
 use carfollow_core::{Config, ScenarioName};
 
 fn usage() -> ExitCode {
@@ -18,13 +19,7 @@ fn usage() -> ExitCode {
     ExitCode::from(2)
 }
 
-fn rms_after(trace: &Trace, est: &str, truth: &str, t0: f64) -> f64 {
-    let (t, e, x) = (trace.column("t").unwrap(), trace.column(est).unwrap(), trace.column(truth).unwrap());
-    let sq: Vec<f64> = (0..t.len()).filter(|&i| t[i] >= t0).map(|i| (e[i] - x[i]).powi(2)).collect();
-    (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt()
-}
-
-fn write_csv(path: &str, trace: &Trace) -> std::io::Result<()> {
+fn write_csv(path: &str, trace: &Record) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(w, "{}", INFO_FIELDS.join(","))?;
     for row in &trace.rows {
@@ -81,20 +76,16 @@ fn main() -> ExitCode {
     if checks.iter().all(|c| c.pass) { ExitCode::SUCCESS } else { ExitCode::FAILURE }
 }
 
-fn report(checks: &[carfollow_core::paper::Check], trace: &Trace, csv: Option<&str>) -> std::io::Result<()> {
+fn report(checks: &[carfollow_core::paper::Check], trace: &Record, csv: Option<&str>) -> std::io::Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(out, "{:<42} {:>14} {:>22}  result", "bound", "measured", "allowed")?;
     for c in checks {
         writeln!(out, "{:<42} {:>14.4} {:>22}  {}", c.name, c.value, c.bound, if c.pass { "pass" } else { "FAIL" })?;
     }
     writeln!(out, "\nobserver rms error after 3 s:")?;
-    for (label, est, truth, unit) in [
-        ("dxr'", "dxr_dot_est", "dxr_dot_true", "m/s"),
-        ("dyr'", "dyr_dot_est", "dyr_dot_true", "m/s"),
-        ("psi_r'", "psi_r_dot_est", "psi_r_dot_true", "rad/s"),
-        ("leader yaw rate", "yaw_rate_leader_est", "yaw_rate_leader_true", "rad/s"),
-    ] {
-        writeln!(out, "  {label:<16} {:.3e} {unit}", rms_after(trace, est, truth, 3.0))?;
+    let rms = trace.observer_rms(0, 3.0).expect("a record has every column");
+    for ((label, _, _), (rms, unit)) in OBSERVERS.iter().zip(rms.iter().zip(["m/s", "m/s", "rad/s", "rad/s"])) {
+        writeln!(out, "  {label:<16} {rms:.3e} {unit}")?;
     }
     if let Some(path) = csv {
         writeln!(out, "\nwrote {} rows to {path}", trace.rows.len())?;

@@ -6,8 +6,8 @@
 //! NaN, infinities, huge values). Everything must end in `Ok` or a clean `Err`, never a panic,
 //! and a task that runs must keep its outputs finite.
 
-use crate::config::Config;
-use crate::observation::OBS_MAX;
+use crate::task::config::Config;
+use crate::task::observation::OBS_MAX;
 use crate::task::{INFO_FIELDS, Task};
 
 /// Runs one fuzz input; panics only if an invariant is broken.

@@ -1,45 +1,23 @@
-//! The paper's outcomes (sec. V, Fig. 3-5) as checkable bounds, and the closed loop that
-//! reproduces them: plant -> sensors -> observers -> sliding-mode controller -> plant.
+//! The paper's outcomes (sec. V, Fig. 3-5) as checkable bounds on the record of an episode, and
+//! the closed loop that reproduces them: plant -> sensors -> observers -> sliding-mode
+//! controller -> plant.
 
 use serde::Serialize;
 
-use crate::config::Config;
-use crate::controller::SlidingModeController;
+use crate::control::smc::SlidingModeController;
 use crate::error::{Result, inconsistent};
-use crate::scenario::ScenarioName;
-use crate::task::{INFO_FIELDS, INFO_LEN, Task, command_to_action};
-
-/// One row per control step (the first row is the initial state), columns [`INFO_FIELDS`].
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Trace {
-    /// The rows.
-    pub rows: Vec<[f64; INFO_LEN]>,
-}
-
-impl Trace {
-    /// Column `name` of [`INFO_FIELDS`].
-    pub fn column(&self, name: &str) -> Result<Vec<f64>> {
-        let j = INFO_FIELDS
-            .iter()
-            .position(|&f| f == name)
-            .ok_or_else(|| inconsistent("", "column", format!("unknown column {name:?}")))?;
-        Ok(self.rows.iter().map(|r| r[j]).collect())
-    }
-}
+use crate::leader::scenario::ScenarioName;
+use crate::task::action::command_to_action;
+use crate::task::record::{Driven, Record, run_to_end};
+use crate::task::{Config, Task};
 
 /// Runs the reference controller through `cfg`'s scenario (seed `seed`) to its end.
-pub fn run_reference(cfg: &Config, seed: u64) -> Result<Trace> {
+pub fn run_reference(cfg: &Config, seed: u64) -> Result<Record> {
     let mut task = Task::new(cfg, seed)?;
     let mut ctl = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt())?;
-    let mut trace = Trace { rows: vec![task.info_values()] };
-    loop {
-        let cmd = ctl.step(&task.input());
-        let out = task.step(command_to_action(cmd, &cfg.vehicle))?;
-        trace.rows.push(task.info_values());
-        if out.terminated || out.truncated {
-            return Ok(trace);
-        }
-    }
+    let vehicle = cfg.vehicle;
+    let driver = |t: &Task, a: &mut [[f64; 2]]| a[0] = command_to_action(ctl.step(&t.input()), &vehicle);
+    run_to_end(&mut Driven { task: &mut task, driver })
 }
 
 /// One bound of the paper and how the run fared.
@@ -68,11 +46,11 @@ fn range_check(name: &str, (lo, hi): (f64, f64), xs: &[f64], unit: &str) -> [Che
     ]
 }
 
-/// The bounds the paper shows for `scenario`, measured on `trace`. Random scenarios have
-/// none.
-pub fn check(scenario: ScenarioName, trace: &Trace) -> Result<Vec<Check>> {
-    let col = |n: &str| trace.column(n);
-    if trace.rows.is_empty() {
+/// The bounds the paper shows for `scenario`, measured on the (first) follower of `rec`. Random
+/// scenarios have none.
+pub fn check(scenario: ScenarioName, rec: &Record) -> Result<Vec<Check>> {
+    let col = |n: &str| rec.column(n, 0);
+    if rec.rows.is_empty() {
         return Err(inconsistent("", "trace", "no rows"));
     }
     let last = |v: &[f64]| *v.last().expect("non-empty");
@@ -129,13 +107,6 @@ pub fn check(scenario: ScenarioName, trace: &Trace) -> Result<Vec<Check>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn unknown_column_is_an_error() {
-        let tr = Trace { rows: vec![[0.0; INFO_LEN]] };
-        assert!(tr.column("nope").unwrap_err().to_string().contains("\"nope\""));
-        assert_eq!(tr.column("gap").unwrap(), vec![0.0]);
-    }
 
     #[test]
     fn range_checks_fail_outside() {

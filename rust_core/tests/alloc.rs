@@ -5,7 +5,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use carfollow_core::batch::{Batch, BatchBuffers};
-use carfollow_core::scenario::ScenarioName;
+use carfollow_core::leader::ScenarioName;
 use carfollow_core::{Config, Task};
 
 struct Counting;

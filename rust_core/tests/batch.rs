@@ -2,13 +2,15 @@
 //! thread count, including next-step autoresets.
 
 use carfollow_core::batch::{Batch, BatchBuffers, TERMS_LEN};
-use carfollow_core::scenario::ScenarioName;
-use carfollow_core::sensors::Channel;
-use carfollow_core::observation::{OBS_MAX, ObservationMode};
-use carfollow_core::task::{INFO_LEN, Task};
+use carfollow_core::leader::ScenarioName;
+use carfollow_core::sensing::sensors::Channel;
+use carfollow_core::task::observation::{OBS_MAX, ObservationMode};
+use carfollow_core::task::Task;
+use carfollow_core::task::info::INFO_LEN;
 use carfollow_core::Config;
-use carfollow_core::actuator::ActuatorParams;
-use carfollow_core::tire::{Surface, TireModel};
+use carfollow_core::model::actuator::ActuatorParams;
+use carfollow_core::model::tire::TireModel;
+use carfollow_core::road::Surface;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

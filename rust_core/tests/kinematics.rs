@@ -3,10 +3,10 @@
 //! derivatives of the geometric signals are taken by central finite differences over random
 //! states and inputs.
 
-use carfollow_core::integrate::rk4;
-use carfollow_core::pose::Pose;
-use carfollow_core::relative::{PairMotion, Relative, geometry, rates, second_order};
-use carfollow_core::vehicle::{self, Canonical, Command, VehicleParams, VehicleState};
+use carfollow_core::model::integrate::rk4;
+use carfollow_core::model::pose::Pose;
+use carfollow_core::model::relative::{PairMotion, Relative, geometry, rates, second_order};
+use carfollow_core::model::vehicle::{self, Canonical, Command, VehicleParams, VehicleState};
 use nalgebra::SVector;
 use proptest::prelude::*;
 

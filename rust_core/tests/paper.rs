@@ -1,14 +1,15 @@
 //! The paper's two maneuvers in closed loop (plant -> sensors -> observers -> sliding-mode
 //! controller -> plant) meet every bound the paper shows (sec. V, Fig. 3-5).
 
-use carfollow_core::paper::{Trace, check, run_reference};
+use carfollow_core::paper::{check, run_reference};
+use carfollow_core::task::record::Record;
 use carfollow_core::{Config, ScenarioName};
 
-fn run(name: ScenarioName) -> Trace {
+fn run(name: ScenarioName) -> Record {
     run_reference(&Config { scenario: name, ..Default::default() }, 0).unwrap()
 }
 
-fn assert_all_pass(name: ScenarioName, trace: &Trace) {
+fn assert_all_pass(name: ScenarioName, trace: &Record) {
     let checks = check(name, trace).unwrap();
     assert!(checks.len() >= 7);
     let failed: Vec<_> = checks.iter().filter(|c| !c.pass).collect();
@@ -16,17 +17,17 @@ fn assert_all_pass(name: ScenarioName, trace: &Trace) {
 }
 
 /// rms of `est - truth` over t >= t0.
-fn rms_after(trace: &Trace, est: &str, truth: &str, t0: f64) -> f64 {
-    let (t, e, x) = (trace.column("t").unwrap(), trace.column(est).unwrap(), trace.column(truth).unwrap());
+fn rms_after(trace: &Record, est: &str, truth: &str, t0: f64) -> f64 {
+    let (t, e, x) = (trace.column("t", 0).unwrap(), trace.column(est, 0).unwrap(), trace.column(truth, 0).unwrap());
     let sq: Vec<f64> = (0..t.len()).filter(|&i| t[i] >= t0).map(|i| (e[i] - x[i]).powi(2)).collect();
     (sq.iter().sum::<f64>() / sq.len() as f64).sqrt()
 }
 
-fn assert_observers_track(trace: &Trace) {
+fn assert_observers_track(trace: &Record) {
     // Finite-time convergence: every observer has converged within 3 s and the estimates
     // then track the true derivatives to the discrete chattering level (~U dt).
-    let t = trace.column("t").unwrap();
-    let conv = trace.column("observers_converged").unwrap();
+    let t = trace.column("t", 0).unwrap();
+    let conv = trace.column("observers_converged", 0).unwrap();
     let t_all = t.iter().zip(&conv).find(|(_, c)| **c == 3.0).map(|(t, _)| *t).expect("all converge");
     assert!(t_all < 3.0, "observers converged at {t_all} s");
     assert!(conv.iter().skip_while(|c| **c < 3.0).all(|c| *c == 3.0), "the observers keep sliding: no dropout");

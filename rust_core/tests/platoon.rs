@@ -5,17 +5,21 @@
 
 use carfollow_core::batch::{Batch, BatchBuffers};
 use carfollow_core::paper::run_reference;
-use carfollow_core::platoon::{Autopilot, AutopilotSteering};
-use carfollow_core::scenario::{ExcitationKind, ScenarioName};
+use carfollow_core::control::autopilot::{Autopilot, AutopilotSteering};
+use carfollow_core::leader::ScenarioName;
+use carfollow_core::leader::excitation::ExcitationKind;
+use carfollow_core::task::info::INFO_LEN;
 use carfollow_core::task::{INFO_FIELDS, Task};
-use carfollow_core::termination::TerminationReason;
+use carfollow_core::task::termination::TerminationReason;
 use carfollow_core::Config;
 
-/// FNV-1a over the bits of every diagnostic of every row.
-fn digest(rows: &[[f64; 42]]) -> u64 {
+/// FNV-1a over the bits of every diagnostic of every row, the diagnostics there were when the
+/// digests below were computed (the leader's acceleration came later).
+fn digest(rows: &[[f64; INFO_LEN]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let added = INFO_FIELDS.iter().position(|&f| f == "accel_leader").unwrap();
     for row in rows {
-        for v in row {
+        for v in row.iter().enumerate().filter(|&(j, _)| j != added).map(|(_, v)| v) {
             for b in v.to_bits().to_le_bytes() {
                 h ^= b as u64;
                 h = h.wrapping_mul(0x0000_0100_0000_01b3);
@@ -140,7 +144,7 @@ fn platoon_batches_match_single_platoons_for_any_thread_count() {
                 let out = task.step_rows(&rows).unwrap();
                 for k in 0..6 {
                     let r = 6 * e + k;
-                    assert_eq!(buf.info[r * 42..(r + 1) * 42].iter().map(|v| v.to_bits()).collect::<Vec<_>>(), task.info_row(k).map(f64::to_bits).to_vec());
+                    assert_eq!(buf.info[r * INFO_LEN..(r + 1) * INFO_LEN].iter().map(|v| v.to_bits()).collect::<Vec<_>>(), task.info_row(k).map(f64::to_bits).to_vec());
                     assert_eq!(buf.rewards[r].to_bits(), task.row_terms(k).total().to_bits());
                     assert_eq!(buf.terminated[r], out.terminated);
                 }
@@ -240,7 +244,7 @@ fn steering_at_the_car_in_front_is_laterally_string_unstable() {
                 }
             };
             // Never the first follower: the pair's law is fine for the pair.
-            off_road += (out.reason == Some(TerminationReason::OffRoad) && task.row_reason(0).is_none()) as u32;
+            off_road += (out.terminated && task.reason() == Some(TerminationReason::OffRoad) && task.row_reason(0).is_none()) as u32;
         }
         assert!(off_road >= 4, "{controller:?}: {off_road} of 12");
     }

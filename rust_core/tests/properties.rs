@@ -4,14 +4,15 @@
 //! and dropping sensors, per-episode randomisation): nothing panics, the state and every observation stay finite and
 //! inside the declared bounds, and an episode that fails physically ends with a reason.
 
-use carfollow_core::config::TimingParams;
-use carfollow_core::scenario::ScenarioName;
-use carfollow_core::sensors::Channel;
-use carfollow_core::observation::{OBS_BOUND, OBS_MAX, ObservationMode};
+use carfollow_core::sim::TimingParams;
+use carfollow_core::leader::ScenarioName;
+use carfollow_core::sensing::sensors::Channel;
+use carfollow_core::task::observation::{OBS_BOUND, OBS_MAX, ObservationMode};
 use carfollow_core::task::{INFO_FIELDS, Task};
 use carfollow_core::Config;
-use carfollow_core::actuator::ActuatorParams;
-use carfollow_core::tire::{Surface, TireModel};
+use carfollow_core::model::actuator::ActuatorParams;
+use carfollow_core::model::tire::TireModel;
+use carfollow_core::road::Surface;
 use proptest::prelude::*;
 
 /// The diagnostics that may be infinite by definition (no closing, standing still).

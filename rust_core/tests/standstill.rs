@@ -1,7 +1,8 @@
 //! MODEL.md "Low speed": the model stays finite and physical down to standstill.
 
-use carfollow_core::leader::{HeadingProfile, LeaderModel, LeaderPath, LeaderState, SpeedProfile};
-use carfollow_core::scenario::{RoadParams, Scenario, ScenarioName};
+use carfollow_core::leader::scripted::{HeadingProfile, LeaderPath, SpeedProfile};
+use carfollow_core::leader::{LeaderModel, LeaderState, Scenario, ScenarioName};
+use carfollow_core::road::RoadParams;
 use carfollow_core::{Command, Config, Sim, VehicleState};
 
 /// A leader parked 50 m ahead and a follower starting in `start`.
@@ -15,11 +16,11 @@ fn parked(start: VehicleState) -> Sim {
         duration: 1e4,
         edges: RoadParams::default().edges(),
     };
-    Sim::new(&Config::default(), scenario, 0).unwrap()
+    Config::default().pair(scenario, 0).unwrap()
 }
 
 fn run(sim: &mut Sim, cmd: Command, seconds: f64, mut each: impl FnMut(&Sim)) {
-    let steps = (seconds * sim.config().timing.control_hz).round() as usize;
+    let steps = (seconds * sim.params().timing.control_hz).round() as usize;
     for _ in 0..steps {
         sim.step(cmd).unwrap();
         assert!(sim.is_finite(), "non-finite state at t = {}", sim.time());

@@ -3,16 +3,17 @@
 //! the paper's linear tires at small slip, and the friction ellipse under braking in a turn.
 //! The plant is integrated as the simulation does: RK4 at 1 kHz.
 
-use carfollow_core::integrate::rk4;
-use carfollow_core::tire::{Adhesion, Surface, TireModel};
-use carfollow_core::vehicle::{Command, GRAVITY, VehicleModel, VehicleParams, VehicleState};
+use carfollow_core::model::integrate::rk4;
+use carfollow_core::model::tire::TireModel;
+use carfollow_core::road::Surface;
+use carfollow_core::model::vehicle::{Command, GRAVITY, VehicleModel, VehicleParams, VehicleState};
 
 const DT: f64 = 1e-3;
 
 fn model(tire: TireModel, surface: Surface, edit: impl FnOnce(&mut VehicleParams)) -> VehicleModel {
     let mut p = VehicleParams { tire_model: tire, ..Default::default() };
     edit(&mut p);
-    VehicleModel::on_road(&p, Adhesion::new(surface, None))
+    VehicleModel::on_road(&p, surface.adhesion())
 }
 
 fn step(m: &VehicleModel, s: &VehicleState, cmd: &Command) -> VehicleState {

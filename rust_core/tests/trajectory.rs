@@ -6,10 +6,10 @@
 use std::sync::Arc;
 
 use carfollow_core::batch::{Batch, BatchBuffers};
-use carfollow_core::leader::{HeadingProfile, HeadingStep, LeaderPath, LeaderState, SpeedProfile, StepKind};
-use carfollow_core::scenario::ScenarioName;
-use carfollow_core::sim::Sim;
-use carfollow_core::trajectory::{self, FollowerData, LaneGeometry, TrackData, TrajectorySet};
+use carfollow_core::leader::recorded::{self, FollowerData, LaneGeometry, TrackData, TrajectorySet};
+use carfollow_core::leader::scripted::{HeadingProfile, HeadingStep, LeaderPath, SpeedProfile, StepKind};
+use carfollow_core::leader::{LeaderState, ScenarioName};
+use carfollow_core::task::record::{Replay, run_to_end};
 use carfollow_core::{Command, Config, Task, VehicleParams};
 
 /// The analytic leader: speed 14 + 4 sin(0.3 t) m/s, a lane change to the left over 100 m from
@@ -56,13 +56,23 @@ fn cfg(physics_hz: f64, control_hz: f64) -> Config {
     c
 }
 
+/// The trajectory scenario's episode 0 of `set` in `c`.
+fn scenario(set: &TrajectorySet, c: &Config) -> carfollow_core::Scenario {
+    scenario_of(set, 0, c)
+}
+
+/// The trajectory scenario's episode of `seed`.
+fn scenario_of(set: &TrajectorySet, seed: u64, c: &Config) -> carfollow_core::Scenario {
+    recorded::scenario(set, seed, &c.trajectory, &c.vehicle, &c.road, |v| c.spacing.desired_gap(v)).unwrap()
+}
+
 #[test]
 fn an_analytic_path_sampled_at_10_hz_is_followed_within_2_cm() {
     let path = analytic();
     let truth = drive(&path, 38.0);
     let set = TrajectorySet::new(&[sampled(&truth, 100)], 0.0, &VehicleParams::default()).unwrap();
     let c = cfg(1000.0, 1000.0); // one physics step per control step: check every one
-    let mut sim = Sim::new(&c, trajectory::scenario(&set, 0, &c).unwrap(), 0).unwrap();
+    let mut sim = c.pair(scenario(&set, &c), 0).unwrap();
     let (mut worst_pos, mut worst_speed, mut worst_yaw) = (0.0f64, 0.0f64, 0.0f64);
     for (k, want) in truth.iter().enumerate().take(truth.len() - 1).skip(1) {
         sim.step(Command::default()).unwrap();
@@ -104,7 +114,7 @@ fn the_follower_starts_where_the_recorded_one_drove_or_behind_at_the_gap() {
     let v = VehicleParams::default();
     let set = TrajectorySet::new(&[straight_pair("p", 30.0, true, true)], 0.0, &v).unwrap();
     let c = cfg(1000.0, 100.0);
-    let sc = trajectory::scenario(&set, 3, &c).unwrap();
+    let sc = scenario_of(&set, 3, &c);
     // The recorded follower's centre (0, 0.4) at t = 0, its model CG 0.3 m ahead.
     assert!((sc.follower_start.x - 0.3).abs() < 1e-6 && (sc.follower_start.y - 0.4).abs() < 1e-9, "{:?}", sc.follower_start);
     let mut at_gap = c.clone();
@@ -165,9 +175,9 @@ fn without_lanes_the_road_is_a_corridor_around_the_leaders_path() {
     let set = TrajectorySet::new(&[straight_pair("c", 30.0, false, false)], 0.0, &v).unwrap();
     let mut c = cfg(1000.0, 100.0);
     c.trajectory.gap = Some(20.0);
-    let sc = trajectory::scenario(&set, 0, &c).unwrap();
+    let sc = scenario(&set, &c);
     assert_eq!(sc.edges, (-3.5, 3.5));
-    let mut sim = Sim::new(&c, sc, 0).unwrap();
+    let mut sim = c.pair(sc, 0).unwrap();
     // Steer left: the offset from the leader's path grows until the follower leaves the corridor.
     let mut last = sim.truth().road_lateral;
     assert!(last.abs() < 1e-6);
@@ -222,7 +232,7 @@ fn a_recorded_follower_is_replayed_and_scored() {
     let mut c = cfg(1000.0, 100.0);
     c.trajectory.window = Some(20.0);
     let task = Task::with_trajectories(&c, Some(set), 5).unwrap();
-    let replay = task.replay_recorded().unwrap();
+    let replay = run_to_end(&mut Replay::new(&task).unwrap()).unwrap();
     assert_eq!(replay.rows.len(), 2001);
     assert_eq!(replay.rewards.len(), 2000);
     assert_eq!(replay.reason, None);
@@ -238,5 +248,5 @@ fn a_recorded_follower_is_replayed_and_scored() {
     // The same episode through the env: the same trajectory and window.
     assert_eq!(task.info_values()[col("t")], replay.rows[0][col("t")]);
     assert!((task.info_values()[col("x_leader")] - replay.rows[0][col("x_leader")]).abs() < 1e-9);
-    assert!(Task::new(&Config::default(), 0).unwrap().replay_recorded().is_none());
+    assert!(Replay::new(&Task::new(&Config::default(), 0).unwrap()).is_none());
 }

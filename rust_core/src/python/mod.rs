@@ -4,31 +4,40 @@
 
 mod errors;
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use pythonize::{Depythonizer, pythonize};
 
 use self::errors::IntoPy;
 use crate::batch::{Batch, BatchOut, TERMS_LEN};
-use crate::config::{Config, deserialize};
-use crate::controller::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
+use crate::task::config::{Config, deserialize};
+use crate::control::smc::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
 use crate::error::Error;
-use crate::paper::{Trace, check};
-use crate::randomize::EpisodeParams;
-use crate::trajectory::TrackData;
-use crate::vehicle::VehicleParams;
+use crate::paper::check;
+use crate::task::randomize::EpisodeParams;
+use crate::leader::recorded::TrackData;
+use crate::model::vehicle::VehicleParams;
 use std::sync::Arc;
-use crate::reward::RewardTerms;
-use crate::scenario::ScenarioName;
-use crate::observation::{self, OBS_BOUND, OBS_MAX, ObservationMode};
-use crate::task::{self, INFO_FIELDS, INFO_LEN, Task, TaskState};
-use crate::termination::TerminationReason;
+use crate::task::reward::RewardTerms;
+use crate::leader::scenario::ScenarioName;
+use crate::task::observation::{self, OBS_BOUND, OBS_MAX, ObservationMode};
+use crate::task::action::command_to_action;
+use crate::task::info::{INFO_FIELDS, INFO_LEN};
+use crate::task::record::{Driven, Record, Replay, run_to_end};
+use crate::task::{Task, TaskState};
+use crate::task::termination::TerminationReason;
 
-/// A configuration from an optional dict (missing keys take their defaults), validated.
+/// A configuration from an optional dict (missing keys take their defaults), read but not yet
+/// validated: what is made from it validates it, once.
 fn config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(Config::default()) };
-    let cfg: Config = deserialize(&mut Depythonizer::from_object(obj)).py()?;
+    deserialize(&mut Depythonizer::from_object(obj)).py()
+}
+
+/// A configuration from an optional dict, validated.
+fn valid_config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+    let cfg = config_from(obj)?;
     cfg.validate().py()?;
     Ok(cfg)
 }
@@ -62,7 +71,9 @@ fn info_dict<'py>(py: Python<'py>, task: &Task) -> PyResult<Bound<'py, PyDict>> 
         terms.set_item(PyString::intern(py, k), v)?;
     }
     d.set_item(pyo3::intern!(py, "reward_terms"), terms)?;
-    d.set_item(pyo3::intern!(py, "termination_reason"), reason_name(task.reason()))?;
+    // The follower's own failure, as every row of a vector env reports its own (a platoon's other
+    // cars' failures end its episode with None here).
+    d.set_item(pyo3::intern!(py, "termination_reason"), reason_name(task.row_reason(task.primary())))?;
     Ok(d)
 }
 
@@ -82,7 +93,7 @@ static PARAM_FIELDS: std::sync::LazyLock<Vec<String>> =
 /// made with them.
 #[pyclass(module = "carfollow._core", frozen)]
 struct TrajectorySet {
-    set: Arc<crate::trajectory::TrajectorySet>,
+    set: Arc<crate::leader::recorded::TrajectorySet>,
 }
 
 #[pymethods]
@@ -100,7 +111,7 @@ impl TrajectorySet {
             None => VehicleParams::default(),
         };
         crate::error::check("trajectory", "smoothing", smoothing, crate::error::Interval::closed(0.0, 5.0)).py()?;
-        let set = py.detach(move || crate::trajectory::TrajectorySet::new(&data, smoothing, &v)).py()?;
+        let set = py.detach(move || crate::leader::recorded::TrajectorySet::new(&data, smoothing, &v)).py()?;
         Ok(Self { set: Arc::new(set) })
     }
 
@@ -133,7 +144,7 @@ impl TrajectorySet {
     }
 }
 
-fn trajectories(t: Option<&Bound<'_, TrajectorySet>>) -> Option<Arc<crate::trajectory::TrajectorySet>> {
+fn trajectories(t: Option<&Bound<'_, TrajectorySet>>) -> Option<Arc<crate::leader::recorded::TrajectorySet>> {
     t.map(|t| t.get().set.clone())
 }
 
@@ -256,15 +267,26 @@ impl CoreEnv {
         to_python(py, self.task.sim().scenario())
     }
 
-    /// The episode's recorded follower, replayed and scored: `(rows, rewards, reason)` with one
-    /// `INFO_FIELDS` row per control step (the first at the start), or None if the episode's
-    /// trajectory has none.
-    #[allow(clippy::type_complexity)]
-    fn replay_recorded<'py>(&self, py: Python<'py>) -> PyResult<Option<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Option<&'static str>)>> {
-        let Some(r) = self.task.replay_recorded() else { return Ok(None) };
-        let n = r.rows.len();
-        let rows = PyArray1::from_vec(py, r.rows.into_iter().flatten().collect()).reshape([n, INFO_LEN])?;
-        Ok(Some((rows, PyArray1::from_vec(py, r.rewards), reason_name(r.reason))))
+    /// The episode's recorded follower, replayed and scored as a record (see `run_autopilots`), or
+    /// None if the episode's trajectory has none.
+    fn replay_recorded<'py>(&self, py: Python<'py>) -> PyResult<Option<RecordArrays<'py>>> {
+        let Some(mut replay) = Replay::new(&self.task) else { return Ok(None) };
+        let rec = run_to_end(&mut replay).py()?;
+        record_arrays(py, rec).map(Some)
+    }
+
+    /// Plays the episode from now to its end with every follower driven by its autopilot (a
+    /// platoon with `platoon.agent_index = 0`); returns the record: `(rows, rewards, actions,
+    /// reason)` with `rows` `(steps + 1, followers, len(INFO_FIELDS))` (the first step the state
+    /// now), `rewards` `(steps, followers)`, `actions` `(steps, followers, 2)` and the first
+    /// failure's name or None.
+    fn run_autopilots<'py>(&mut self, py: Python<'py>) -> PyResult<RecordArrays<'py>> {
+        if self.task.config().platoon.agent_index != Some(0) {
+            return Err(errors::to_py(crate::error::inconsistent("platoon", "agent_index", "run_autopilots drives every follower by its autopilot: set platoon.agent_index = 0")));
+        }
+        let task = &mut self.task;
+        let rec = py.detach(move || run_to_end(&mut Driven { task, driver: |_: &Task, _: &mut [[f64; 2]]| {} })).py()?;
+        record_arrays(py, rec)
     }
 
     /// The road from `behind` metres behind the leader to `ahead` metres ahead (for drawing):
@@ -276,7 +298,7 @@ impl CoreEnv {
     /// The configuration the episode runs: the given one with its `randomize` draws.
     #[getter]
     fn episode_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_python(py, self.task.sim().config())
+        to_python(py, self.task.episode_config())
     }
 
     /// Whether the episode has ended.
@@ -295,6 +317,17 @@ impl CoreEnv {
         let st: TaskState = from_python(state, "state")?;
         self.task.set_state(st).py()
     }
+}
+
+/// A record as numpy arrays: `(rows, rewards, actions, reason)`.
+type RecordArrays<'py> = (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray3<f64>>, Option<&'static str>);
+
+fn record_arrays(py: Python<'_>, rec: Record) -> PyResult<RecordArrays<'_>> {
+    let (n, steps) = (rec.followers, rec.steps());
+    let rows = PyArray1::from_vec(py, rec.rows.into_iter().flatten().collect()).reshape([steps + 1, n, INFO_LEN])?;
+    let rewards = PyArray1::from_vec(py, rec.rewards).reshape([steps, n])?;
+    let actions = PyArray1::from_vec(py, rec.actions.into_iter().flatten().collect()).reshape([steps, n, 2])?;
+    Ok((rows, rewards, actions, reason_name(rec.reason)))
 }
 
 /// `(obs, rewards, terminated, truncated, info, reward_terms)` of a batch call.
@@ -483,7 +516,7 @@ impl ReferenceController {
     #[new]
     #[pyo3(signature = (config = None))]
     fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        let cfg = config_from(config)?;
+        let cfg = valid_config_from(config)?;
         if cfg.observation != ObservationMode::Estimated {
             return Err(errors::to_py(crate::error::inconsistent(
                 "",
@@ -491,7 +524,7 @@ impl ReferenceController {
                 format!("the reference controller acts on the \"estimated\" observation, not {:?}", cfg.observation),
             )));
         }
-        let template = SlidingModeController::new(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt()).py()?;
+        let template = SlidingModeController::from_valid(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt());
         Ok(Self { cfg, template })
     }
 
@@ -528,14 +561,14 @@ impl ReferenceController {
         let mut tr = trace.map(|t| t.readwrite());
         let mut actions = vec![0f32; 2 * n];
         for i in 0..n {
-            let input = observation::decode_estimated(&o[i * d..(i + 1) * d], &self.cfg).py()?;
+            let input = observation::decode_estimated(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
             let mut ctl = self.template;
             let k = CONTROLLER_STATE_LEN;
             let row = &mut st[k * i..k * (i + 1)];
             if !starts[i] {
                 ctl.set_state(ControllerState::from_array(row.try_into().expect("row length")));
             }
-            let a = task::command_to_action(ctl.step(&input), &self.cfg.vehicle);
+            let a = command_to_action(ctl.step(&input), &self.cfg.vehicle);
             row.copy_from_slice(&ctl.state().to_array());
             if let Some(tr) = tr.as_mut() {
                 let out = tr.as_slice_mut().expect("checked contiguous");
@@ -553,7 +586,7 @@ impl ReferenceController {
 #[pyclass(module = "carfollow._core")]
 struct ClassicalController {
     cfg: Config,
-    ctl: crate::classical::ClassicalController,
+    ctl: crate::control::classical::ClassicalController,
 }
 
 #[pymethods]
@@ -561,7 +594,7 @@ impl ClassicalController {
     #[new]
     #[pyo3(signature = (kind, config = None, params = None))]
     fn new(kind: &str, config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        use crate::classical::{HeadwayPdParams, IdmParams, Longitudinal};
+        use crate::control::classical::{HeadwayPdParams, IdmParams, Longitudinal};
         let cfg = config_from(config)?;
         let params = params.filter(|p| !p.is_none());
         let law = match kind {
@@ -569,7 +602,8 @@ impl ClassicalController {
             "pd" => Longitudinal::HeadwayPd(params.map(|p| from_python::<HeadwayPdParams>(p, "pd")).transpose()?.unwrap_or_default(), cfg.spacing),
             _ => return Err(errors::to_py(crate::error::inconsistent("", "kind", format!("unknown baseline {kind:?}; allowed: idm, pd")))),
         };
-        Ok(Self { ctl: crate::classical::ClassicalController::new(law, &cfg.controller_vehicle()).py()?, cfg })
+        law.validate().py()?;
+        Ok(Self { ctl: crate::control::classical::ClassicalController::from_valid(law, &cfg.controller_vehicle()), cfg })
     }
 
     /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32.
@@ -578,8 +612,8 @@ impl ClassicalController {
         let o = contiguous(&obs, "obs")?;
         let mut actions = vec![0f32; 2 * n];
         for i in 0..n {
-            let m = observation::decode_measurement(&o[i * d..(i + 1) * d], &self.cfg).py()?;
-            let a = task::command_to_action(self.ctl.step(&m), &self.cfg.vehicle);
+            let m = observation::decode_measurement(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
+            let a = command_to_action(self.ctl.step(&m), &self.cfg.vehicle);
             actions[2 * i] = a[0] as f32;
             actions[2 * i + 1] = a[1] as f32;
         }
@@ -604,7 +638,7 @@ fn default_config(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 #[pyfunction]
 #[pyo3(signature = (config = None))]
 fn validate_config<'py>(py: Python<'py>, config: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyAny>> {
-    to_python(py, &config_from(config)?)
+    to_python(py, &valid_config_from(config)?)
 }
 
 /// The paper's bounds for `scenario` measured on `rows` (`(T, len(INFO_FIELDS))` float64, one
@@ -616,8 +650,8 @@ fn paper_check<'py>(py: Python<'py>, scenario: &str, rows: PyReadonlyArray2<'py,
         return Err(errors::to_py(Error::Shape { field: "rows columns".into(), got: rows.shape()[1], expected: INFO_LEN }));
     }
     let data = contiguous(&rows, "rows")?;
-    let trace = Trace { rows: data.chunks_exact(INFO_LEN).map(|r| r.try_into().expect("row length")).collect() };
-    to_python(py, &check(name, &trace).py()?)
+    let rec = Record::of_rows(data.chunks_exact(INFO_LEN).map(|r| r.try_into().expect("row length")).collect());
+    to_python(py, &check(name, &rec).py()?)
 }
 
 #[pymodule]
@@ -638,12 +672,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("TERMINATION_REASONS", PyList::new(py, TerminationReason::ALL.iter().map(|r| r.name()))?)?;
     m.add("SCENARIOS", PyList::new(py, ScenarioName::ALL)?)?;
     m.add("PARAM_FIELDS", PyList::new(py, PARAM_FIELDS.iter())?)?;
-    m.add("SURFACES", PyList::new(py, crate::tire::Surface::NAMES)?)?;
-    m.add("TIRE_MODELS", PyList::new(py, crate::tire::TireModel::ALL)?)?;
-    m.add("FRONT_OVERHANG", crate::vehicle::FRONT_OVERHANG)?;
-    m.add("MAX_FOLLOWERS", crate::platoon::MAX_FOLLOWERS)?;
-    m.add("AUTOPILOTS", PyList::new(py, crate::platoon::Autopilot::ALL)?)?;
-    m.add("REAR_OVERHANG", crate::vehicle::REAR_OVERHANG)?;
+    m.add("SURFACES", PyList::new(py, crate::road::Surface::NAMES)?)?;
+    m.add("TIRE_MODELS", PyList::new(py, crate::model::tire::TireModel::ALL)?)?;
+    m.add("FRONT_OVERHANG", crate::model::vehicle::FRONT_OVERHANG)?;
+    m.add("MAX_FOLLOWERS", crate::sim::platoon::MAX_FOLLOWERS)?;
+    m.add("AUTOPILOTS", PyList::new(py, crate::control::autopilot::Autopilot::ALL)?)?;
+    m.add("REAR_OVERHANG", crate::model::vehicle::REAR_OVERHANG)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
     m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

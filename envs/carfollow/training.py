@@ -1,0 +1,279 @@
+"""Training stable-baselines3 agents on carfollow envs over the native batch
+(``carfollow.CarFollowSB3VecEnv``): the defaults per algorithm, the model, the fixed evaluation
+episodes and the learning curve, shared by ``baselines/train.py`` (the command line), the Tune
+sweep (``baselines/sweep.py``, whose trials run :func:`tune_trial` in Ray's workers) and the
+sampling benchmark. Needs the ``rl`` extra (and ``ray`` for the sweep).
+
+PPO is the default algorithm: on a 2-core CPU it trains on about 5000 environment steps per
+second, where SAC and TD3 manage about 100 (one gradient step per transition). Defaults (see
+``DEFAULTS``) are tuned for this task on a 2-core CPU: the agent acts at 20 Hz
+(``timing.control_hz = 20``; physics stays at 1 kHz, so the dynamics are the same), which makes
+a discount of 0.99 a 5 s horizon, about the time constants of car following. Returns are
+comparable across control rates: the reward is per second of driving.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+
+import carfollow
+from carfollow.env import merge_sections
+from carfollow.evaluation import rollouts
+from carfollow.policies import env_config
+from carfollow.registration import env_sections
+from carfollow.sb3 import CarFollowSB3VecEnv
+
+__all__ = [
+    "ALGOS",
+    "DEFAULTS",
+    "ENV_KWARGS",
+    "EVAL_SEED",
+    "FixedSeeds",
+    "defaults",
+    "eval_returns",
+    "learning_curve",
+    "make_model",
+    "parse_value",
+    "reference_return",
+    "train",
+    "tune_trial",
+]
+
+ALGOS = {"ppo": PPO, "sac": SAC, "td3": TD3}
+
+#: What SAC and TD3 share: a large replay buffer, one update per collected transition.
+_OFF_POLICY: dict[str, Any] = {
+    "buffer_size": 1_000_000,
+    "learning_starts": 10_000,
+    "batch_size": 256,
+    "tau": 0.005,
+    "gamma": 0.99,
+    "train_freq": 1,
+    "gradient_steps": -1,  # as many updates as transitions collected (4 per batch step)
+}
+
+#: Per algorithm: envs in the batch and the hyperparameters given to the SB3 class.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "sac": {
+        "n_envs": 4,
+        "hyperparameters": {
+            **_OFF_POLICY,
+            "learning_rate": 3e-4,
+            "ent_coef": "auto",
+            "policy_kwargs": {"net_arch": [256, 256]},
+        },
+    },
+    "td3": {
+        "n_envs": 4,
+        "hyperparameters": {
+            **_OFF_POLICY,
+            "learning_rate": 1e-3,
+            "action_noise_std": 0.1,  # Gaussian exploration noise on the [-1, 1] actions
+            "policy_kwargs": {"net_arch": [400, 300]},
+        },
+    },
+    "ppo": {
+        "n_envs": 16,
+        "hyperparameters": {
+            "learning_rate": 3e-4,
+            "n_steps": 256,  # 4096 transitions per update
+            "batch_size": 512,
+            "n_epochs": 10,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "vf_coef": 0.5,
+            "max_grad_norm": 0.5,
+            "policy_kwargs": {"net_arch": {"pi": [256, 256], "vf": [256, 256]}, "log_std_init": -1.0},
+        },
+    },
+}
+
+#: The env every algorithm trains on unless told otherwise: the agent acts at 20 Hz.
+ENV_KWARGS: dict[str, Any] = {"timing": {"control_hz": 20, "physics_hz": 1000}}
+
+#: Reset seeds of the periodic evaluation episodes (fixed, so the curve compares like with like).
+EVAL_SEED = 20_000
+
+
+class FixedSeeds(VecEnvWrapper):
+    """Reseeds the wrapped VecEnv at every reset, so each evaluation runs the same episodes."""
+
+    def __init__(self, venv: VecEnv, seed: int) -> None:
+        super().__init__(venv)
+        self._seed = seed
+
+    def reset(self) -> Any:
+        self.venv.seed(self._seed)
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        return self.venv.step_wait()
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value as YAML reads it, except that numbers in exponent notation are
+    numbers (YAML 1.1, which PyYAML reads, takes ``1e-4`` for a string)."""
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    return value
+
+
+def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | None) -> Any:
+    hp = dict(s["hyperparameters"])
+    if s["algo"] == "td3":
+        std = hp.pop("action_noise_std", 0.1)
+        hp["action_noise"] = NormalActionNoise(np.zeros(2), std * np.ones(2))
+    return ALGOS[s["algo"]]("MlpPolicy", env, seed=seed, verbose=0, tensorboard_log=tensorboard, device="cpu", **hp)
+
+
+def eval_returns(spec: str, env_id: str, env_kwargs: dict[str, Any], episodes: int, policy: Any = None) -> np.ndarray:
+    """Returns of a policy (``spec``, or ``policy`` made already) on the fixed evaluation
+    episodes: reset seeds ``EVAL_SEED``, ``EVAL_SEED + 1``, ... of ``env_id`` configured by
+    ``env_kwargs`` over its registered sections; deterministic actions."""
+    scenario, registered = env_sections(env_id)
+    seeds = [EVAL_SEED + i for i in range(episodes)]
+    eps = rollouts(spec, [scenario] * episodes, seeds, merge_sections(registered, env_kwargs), policy=policy)
+    return np.array([e["return"] for e in eps])
+
+
+def reference_return(env_id: str, env_kwargs: dict[str, Any], episodes: int) -> float:
+    """The sliding-mode reference's mean return on the evaluation episodes: the same world
+    (the env kwargs' sections, randomisation included), at its own default rate and
+    observation (returns are per second of driving, so they compare)."""
+    world = {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")}
+    return float(np.mean(eval_returns("smc", env_id, world, episodes)))
+
+
+def learning_curve(out: Path, reference: float | None = None) -> None:
+    """``evaluations.npz`` (written by the evaluation callback) as CSV and PNG, with the
+    reference controller's return on the same episodes as a dashed line."""
+    path = out / "evaluations.npz"
+    if not path.exists():
+        return
+    data = np.load(path)
+    steps, returns = data["timesteps"], data["results"]
+    with (out / "learning_curve.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["timesteps", "mean_return", "std_return"])
+        for t, r in zip(steps, returns, strict=True):
+            w.writerow([int(t), float(np.mean(r)), float(np.std(r))])
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.5), layout="constrained")
+    ax = fig.subplots()
+    m, sd = returns.mean(axis=1), returns.std(axis=1)
+    ax.plot(steps, m, color="tab:blue")
+    ax.fill_between(steps, m - sd, m + sd, color="tab:blue", alpha=0.2)
+    if reference is not None:
+        ax.axhline(reference, color="tab:red", ls="--", label=f"sliding-mode reference ({reference:.1f})")
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set(xlabel="environment steps", ylabel="evaluation return (s of good driving)", title=out.name)
+    fig.savefig(out / "learning_curve.png", dpi=110)
+
+
+def train(
+    s: dict[str, Any],
+    timesteps: int,
+    seed: int,
+    out: Path,
+    eval_every: int,
+    eval_episodes: int,
+    checkpoint_every: int,
+    tensorboard: bool,
+    progress: bool,
+) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    # Both wrapped alike (SB3 checks the types); training resets once, at the start.
+    env = FixedSeeds(VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], s["n_envs"], **s["env_kwargs"])), seed)
+    eval_env = FixedSeeds(
+        VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], min(eval_episodes, 8), **s["env_kwargs"])), EVAL_SEED
+    )
+    model = make_model(s, env, seed, str(out / "tb") if tensorboard else None)
+    per_batch = max(1, s["n_envs"])
+    callbacks = [
+        EvalCallback(
+            eval_env,
+            n_eval_episodes=eval_episodes,
+            eval_freq=max(1, eval_every // per_batch),
+            log_path=str(out),
+            best_model_save_path=str(out / "best"),
+            deterministic=True,
+            verbose=0,
+        ),
+        CheckpointCallback(save_freq=max(1, checkpoint_every // per_batch), save_path=str(out / "checkpoints")),
+    ]
+    t0 = time.time()
+    model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks), progress_bar=progress)
+    elapsed = time.time() - t0
+    model.save(out / "model.zip")
+    reference = reference_return(s["env"], s["env_kwargs"], min(eval_episodes, 8))
+    meta = {
+        "algo": s["algo"],
+        "env_id": s["env"],
+        "env_kwargs": s["env_kwargs"],
+        "n_envs": s["n_envs"],
+        "hyperparameters": s["hyperparameters"],
+        "timesteps": timesteps,
+        "seed": seed,
+        "train_seconds": round(elapsed, 1),
+        "carfollow_version": carfollow.__version__,
+        "config": env_config(env),
+        "reference_return_on_eval_episodes": reference,
+    }
+    (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
+    learning_curve(out, reference)
+    return out / "model.zip"
+
+
+def defaults(algo: str = "ppo", env_id: str = "carfollow/Random-v0") -> dict[str, Any]:
+    """A run's settings before any file or command line: the algorithm, the env and its kwargs,
+    ``n_envs`` and the hyperparameters (``DEFAULTS``)."""
+    return merge_sections({"algo": algo, "env": env_id, "env_kwargs": ENV_KWARGS}, DEFAULTS[algo])
+
+
+#: The metric a Tune trial reports.
+TUNE_METRIC = "eval_return"
+
+
+def tune_trial(config: dict[str, Any]) -> None:
+    """One trial of a Tune sweep (Tune's function API): trains ``config["settings"]`` with the
+    hyperparameters ``config["hp"]`` and seed ``config["seed"]`` in ``config["reports"]`` chunks of
+    ``config["chunk"]`` steps, reporting the mean return on the fixed evaluation episodes (and a
+    checkpoint of the model) after each."""
+    from ray import tune
+
+    s = merge_sections(config["settings"], {"hyperparameters": config["hp"]})
+    seed, chunk, episodes = config["seed"], config["chunk"], config["eval_episodes"]
+    env = FixedSeeds(VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], s["n_envs"], threads=1, **s["env_kwargs"])), seed)
+    model = make_model(s, env, seed, None)
+    for _ in range(config["reports"]):
+        model.learn(total_timesteps=chunk, reset_num_timesteps=False)
+        returns = eval_returns("ppo", s["env"], s["env_kwargs"], episodes, policy=model)
+        with tempfile.TemporaryDirectory() as tmp:
+            model.save(Path(tmp) / "model.zip")
+            meta = {"algo": "ppo", "env_id": s["env"], "env_kwargs": s["env_kwargs"], "n_envs": s["n_envs"],
+                    "hyperparameters": s["hyperparameters"], "timesteps": model.num_timesteps,
+                    "seed": seed}  # fmt: skip
+            (Path(tmp) / "model.json").write_text(json.dumps(meta, indent=2, default=str))
+            tune.report(
+                {TUNE_METRIC: float(np.mean(returns)), "timesteps": model.num_timesteps},
+                checkpoint=tune.Checkpoint.from_directory(tmp),
+            )

@@ -1,0 +1,343 @@
+//! Sensors: the measured set of the paper's Table 1, each with optional Gaussian noise, sample
+//! rate (zero-order hold between samples), transport delay and sample dropout. Ideal (noise-free,
+//! instant, at every physics step) by default, as in the paper.
+//!
+//! Per channel and physics step: the true value enters the channel's delay line; when a sample
+//! is due (at `rate_hz`), it is lost with probability `dropout` (the last reading is held), else
+//! the reading becomes the value that left the delay line plus noise.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::model::actuator::MAX_DELAY;
+use crate::model::delay::DelayLine;
+use crate::error::{Interval, Result, check, join};
+use crate::rng::unit;
+
+/// What the follower can measure (Table 1) plus its own lateral speed, which the paper takes
+/// as known to the follower's state estimator. Everything else about the pair is hidden.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// Leader speed `vxl` [m/s].
+    pub vxl: f64,
+    /// Follower speed `vxs` [m/s].
+    pub vxs: f64,
+    /// Follower heading `psi_s` [rad].
+    pub psi_s: f64,
+    /// Follower yaw rate `rs` [rad/s] (gyro).
+    pub rs: f64,
+    /// Follower lateral speed `vys` [m/s].
+    pub vys: f64,
+    /// Longitudinal offset `dxr` [m] (LiDAR).
+    pub dxr: f64,
+    /// Lateral offset `dyr` [m] (camera).
+    pub dyr: f64,
+    /// Relative heading `psi_r` [rad] (stereo vision).
+    pub psi_r: f64,
+}
+
+/// Number of measured channels.
+pub const CHANNELS: usize = 8;
+
+impl Measurement {
+    fn to_array(self) -> [f64; CHANNELS] {
+        [self.vxl, self.vxs, self.psi_s, self.rs, self.vys, self.dxr, self.dyr, self.psi_r]
+    }
+    fn from_array(a: [f64; CHANNELS]) -> Self {
+        Self { vxl: a[0], vxs: a[1], psi_s: a[2], rs: a[3], vys: a[4], dxr: a[5], dyr: a[6], psi_r: a[7] }
+    }
+}
+
+/// Noise, sampling, delay and dropout of one sensor.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Channel {
+    /// Standard deviation of additive white Gaussian noise, in the signal's unit.
+    pub noise_std: f64,
+    /// Sample rate [Hz]; 0 samples at every physics step. Between samples the last one is held.
+    pub rate_hz: f64,
+    /// Transport delay [s] (rounded to whole physics steps): radar-like sensors 0.05-0.1 s,
+    /// camera pipelines about 0.1 s.
+    pub delay: f64,
+    /// Probability that a due sample is lost (the last reading is held), in [0, 1).
+    pub dropout: f64,
+}
+
+impl Channel {
+    fn is_ideal(&self) -> bool {
+        self.noise_std == 0.0 && self.rate_hz == 0.0 && self.delay == 0.0 && self.dropout == 0.0
+    }
+}
+
+/// One [`Channel`] per measured signal.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorParams {
+    /// Leader speed `vxl` [m/s].
+    pub leader_speed: Channel,
+    /// Follower speed `vxs` [m/s] (odometry).
+    pub follower_speed: Channel,
+    /// Follower heading `psi_s` [rad].
+    pub heading: Channel,
+    /// Follower yaw rate `rs` [rad/s] (gyro).
+    pub yaw_rate: Channel,
+    /// Follower lateral speed `vys` [m/s].
+    pub lateral_speed: Channel,
+    /// Longitudinal offset `dxr` [m] (LiDAR).
+    pub lidar: Channel,
+    /// Lateral offset `dyr` [m] (camera).
+    pub camera: Channel,
+    /// Relative heading `psi_r` [rad] (stereo vision).
+    pub stereo: Channel,
+}
+
+/// The channels' names, in [`Measurement`] order.
+pub const NAMES: [&str; CHANNELS] =
+    ["leader_speed", "follower_speed", "heading", "yaw_rate", "lateral_speed", "lidar", "camera", "stereo"];
+
+impl SensorParams {
+    /// The channels in [`NAMES`] order.
+    pub fn channels(&self) -> [Channel; CHANNELS] {
+        [
+            self.leader_speed,
+            self.follower_speed,
+            self.heading,
+            self.yaw_rate,
+            self.lateral_speed,
+            self.lidar,
+            self.camera,
+            self.stereo,
+        ]
+    }
+
+    /// Checks noise levels and rates (a rate may not exceed the physics rate).
+    pub fn validate(&self, prefix: &str, physics_hz: f64) -> Result<()> {
+        for (name, ch) in NAMES.iter().zip(self.channels()) {
+            let p = join(prefix, name);
+            check(&p, "noise_std", ch.noise_std, Interval::closed(0.0, 100.0))?;
+            check(&p, "rate_hz", ch.rate_hz, Interval::closed(0.0, physics_hz))?;
+            check(&p, "delay", ch.delay, Interval::closed(0.0, MAX_DELAY))?;
+            check(&p, "dropout", ch.dropout, Interval::closed_open(0.0, 1.0))?;
+        }
+        Ok(())
+    }
+
+    /// The channels from an array in [`NAMES`] order.
+    pub fn from_channels(c: [Channel; CHANNELS]) -> Self {
+        Self {
+            leader_speed: c[0],
+            follower_speed: c[1],
+            heading: c[2],
+            yaw_rate: c[3],
+            lateral_speed: c[4],
+            lidar: c[5],
+            camera: c[6],
+            stereo: c[7],
+        }
+    }
+
+    /// Whether any channel is noisy.
+    pub fn is_noisy(&self) -> bool {
+        self.channels().iter().any(|c| c.noise_std > 0.0)
+    }
+}
+
+/// One sampled signal: a delay line, a sample rate with zero-order hold, dropout and noise. The
+/// sensors' channels and the V2V link are made of it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampledChannel {
+    params: Channel,
+    held: f64,
+    last_sample: u64,
+    delay: DelayLine<f64>,
+}
+
+impl SampledChannel {
+    /// A channel sampled on a physics clock of `physics_hz`.
+    pub fn new(params: Channel, physics_hz: f64) -> Self {
+        Self { params, held: 0.0, last_sample: 0, delay: DelayLine::new(DelayLine::<f64>::steps(params.delay, physics_hz), 0.0) }
+    }
+
+    /// The reading at physics step `step` of the true value `truth` (`step == 0`: the first
+    /// reading, never lost, with a history of the initial value); noise and dropout from `rng`.
+    #[inline]
+    pub fn sample(&mut self, truth: f64, step: u64, physics_hz: f64, rng: &mut ChaCha8Rng) -> f64 {
+        let ch = self.params;
+        let value = if step == 0 {
+            // Before any history, the channel has seen the initial state forever.
+            self.delay.fill(truth);
+            truth
+        } else {
+            self.delay.push(truth)
+        };
+        let due = if ch.rate_hz == 0.0 {
+            true
+        } else {
+            // Index of the sample period that `step` falls in.
+            let idx = (step as f64 * ch.rate_hz / physics_hz + 1e-9).floor() as u64;
+            let due = step == 0 || idx != self.last_sample;
+            self.last_sample = idx;
+            due
+        };
+        // The first reading is never lost: the observers start from it.
+        if due && !(ch.dropout > 0.0 && step > 0 && unit(rng) < ch.dropout) {
+            let noise = if ch.noise_std > 0.0 {
+                ch.noise_std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)
+            } else {
+                0.0
+            };
+            self.held = value + noise;
+        }
+        self.held
+    }
+
+    /// The last reading.
+    pub fn last(&self) -> f64 {
+        self.held
+    }
+
+    /// Checks a restored channel.
+    pub fn validate(&self, field: &str) -> Result<()> {
+        self.delay.validate(field)
+    }
+}
+
+/// The sensor suite of one follower: seeded noise and dropout, delay lines, zero-order holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sensors {
+    /// Every channel ideal: readings are the truth.
+    ideal: bool,
+    physics_hz: f64,
+    rng: ChaCha8Rng,
+    channels: [SampledChannel; CHANNELS],
+    /// The readings of an ideal suite (which skips the channels).
+    held: [f64; CHANNELS],
+}
+
+impl Sensors {
+    /// A suite whose noise and dropout stream is fixed by `seed`.
+    pub fn new(params: &SensorParams, physics_hz: f64, seed: u64) -> Self {
+        let channels = params.channels();
+        Self {
+            ideal: channels.iter().all(Channel::is_ideal),
+            physics_hz,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            channels: channels.map(|c| SampledChannel::new(c, physics_hz)),
+            held: [0.0; CHANNELS],
+        }
+    }
+
+    /// Checks a restored suite.
+    pub fn validate(&self) -> Result<()> {
+        for (name, c) in NAMES.iter().zip(&self.channels) {
+            c.validate(&join("sensors", name))?;
+        }
+        Ok(())
+    }
+
+    /// Reads the sensors at physics step `step` given the true values; `step == 0` samples
+    /// every channel.
+    #[inline]
+    pub fn measure(&mut self, truth: &Measurement, step: u64) -> Measurement {
+        if self.ideal {
+            self.held = truth.to_array();
+            return *truth;
+        }
+        let truth = truth.to_array();
+        for (i, c) in self.channels.iter_mut().enumerate() {
+            self.held[i] = c.sample(truth[i], step, self.physics_hz, &mut self.rng);
+        }
+        Measurement::from_array(self.held)
+    }
+
+    /// The last reading.
+    pub fn last(&self) -> Measurement {
+        Measurement::from_array(self.held)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn truth(v: f64) -> Measurement {
+        Measurement::from_array([v; CHANNELS])
+    }
+
+    #[test]
+    fn noise_free_by_default_passes_truth_through() {
+        let mut s = Sensors::new(&SensorParams::default(), 1000.0, 1);
+        for k in 0..10 {
+            assert_eq!(s.measure(&truth(k as f64), k), truth(k as f64));
+        }
+    }
+
+    #[test]
+    fn zero_order_hold_at_the_sample_rate() {
+        let params = SensorParams { lidar: Channel { rate_hz: 100.0, ..Default::default() }, ..Default::default() };
+        let mut s = Sensors::new(&params, 1000.0, 1);
+        let lidar: Vec<f64> = (0..25).map(|k| s.measure(&truth(k as f64), k).dxr).collect();
+        assert_eq!(&lidar[..12], &[0., 0., 0., 0., 0., 0., 0., 0., 0., 0., 10., 10.]);
+        assert_eq!(lidar[20], 20.0);
+        // Other channels are unaffected.
+        assert_eq!(s.measure(&truth(7.0), 25).vxl, 7.0);
+    }
+
+    #[test]
+    fn noise_is_seeded_and_has_the_right_spread() {
+        let params = SensorParams { camera: Channel { noise_std: 0.1, ..Default::default() }, ..Default::default() };
+        let draw = |seed| {
+            let mut s = Sensors::new(&params, 1000.0, seed);
+            (0..20_000).map(|k| s.measure(&truth(1.0), k).dyr - 1.0).collect::<Vec<_>>()
+        };
+        let a = draw(3);
+        assert_eq!(a, draw(3));
+        assert_ne!(a, draw(4));
+        let mean = a.iter().sum::<f64>() / a.len() as f64;
+        let sd = (a.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / a.len() as f64).sqrt();
+        assert!(mean.abs() < 0.004 && (sd - 0.1).abs() < 0.003, "mean {mean} sd {sd}");
+    }
+
+    #[test]
+    fn delay_shifts_the_readings_by_whole_physics_steps() {
+        let params = SensorParams { lidar: Channel { delay: 0.005, ..Default::default() }, ..Default::default() };
+        let mut s = Sensors::new(&params, 1000.0, 1);
+        let lidar: Vec<f64> = (0..10).map(|k| s.measure(&truth(10.0 + k as f64), k).dxr).collect();
+        assert_eq!(lidar, [10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 11.0, 12.0, 13.0, 14.0]);
+        assert_eq!(s.measure(&truth(3.0), 10).vxl, 3.0, "other channels are instant");
+    }
+
+    #[test]
+    fn dropout_holds_the_last_reading_at_the_configured_rate() {
+        let params = SensorParams { camera: Channel { dropout: 0.3, ..Default::default() }, ..Default::default() };
+        let mut s = Sensors::new(&params, 1000.0, 5);
+        let n = 50_000;
+        let held = (1..=n).filter(|&k| s.measure(&truth(k as f64), k as u64).dyr != k as f64).count();
+        let rate = held as f64 / n as f64;
+        assert!((rate - 0.3).abs() < 0.01, "lost {rate}");
+        // A lost sample holds the previous reading exactly.
+        let mut s = Sensors::new(&params, 1000.0, 5);
+        let mut last = s.measure(&truth(0.0), 0).dyr;
+        for k in 1..200u64 {
+            let r = s.measure(&truth(k as f64), k).dyr;
+            assert!(r == k as f64 || r == last);
+            last = r;
+        }
+    }
+
+    #[test]
+    fn validation() {
+        let p = SensorParams { stereo: Channel { noise_std: -1.0, ..Default::default() }, ..Default::default() };
+        assert!(p.validate("sensors", 1000.0).unwrap_err().to_string().contains("sensors.stereo.noise_std"));
+        let p = SensorParams { lidar: Channel { rate_hz: 2000.0, ..Default::default() }, ..Default::default() };
+        assert!(p.validate("sensors", 1000.0).unwrap_err().to_string().contains("sensors.lidar.rate_hz = 2000"));
+        let p = SensorParams { lidar: Channel { delay: 1.2, ..Default::default() }, ..Default::default() };
+        let e = p.validate("sensors", 1000.0).unwrap_err().to_string();
+        assert!(e.contains("sensors.lidar.delay = 1.2") && e.contains("[0, 1]"), "{e}");
+        let p = SensorParams { camera: Channel { dropout: 1.0, ..Default::default() }, ..Default::default() };
+        let e = p.validate("sensors", 1000.0).unwrap_err().to_string();
+        assert!(e.contains("sensors.camera.dropout = 1") && e.contains("[0, 1)"), "{e}");
+    }
+}

@@ -1,0 +1,557 @@
+//! The car-following task on top of a [`Sim`]: one file per stage of a control step, each owning
+//! its table and its function ([`action`], [`observation`], [`reward`], [`termination`],
+//! [`info`]), the configuration that gathers every stage's section ([`config`]), the draws of an
+//! episode ([`randomize`], [`episode`]) and the record of one ([`record`]). [`Task`] only
+//! sequences them; the Python environments are thin shells over it.
+
+pub mod action;
+pub mod config;
+pub mod episode;
+pub mod info;
+pub mod observation;
+pub mod randomize;
+pub mod record;
+pub mod reward;
+pub mod termination;
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::autopilot::{AutopilotSteering, Pilot, steer_on_trail};
+use crate::control::smc::{ControllerInput, ControllerState};
+use crate::control::trail::Trail;
+use crate::error::{Error, Result};
+use crate::leader::recorded::TrajectorySet;
+use crate::leader::{LeaderModel, Scenario};
+use crate::model::vehicle::{Command, VehicleParams, VehicleState};
+use crate::road::RoadOutline;
+use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, line_up};
+use crate::sim::{Sim, SimState, Truth};
+use crate::task::action::{action_to_command, clip, command_to_action};
+use crate::task::episode::{Draw, EpisodeState, FollowerEpisode, noise_seed, nominal_vehicle};
+use crate::task::info::{INFO_LEN, info_row};
+use crate::task::observation::{ObservationMode, scale_into, values};
+use crate::task::randomize::EpisodeParams;
+use crate::task::reward::{RewardTerms, step_terms, string_terms};
+use crate::task::termination::{TerminationReason, decide};
+
+pub use config::Config;
+pub use info::INFO_FIELDS;
+
+/// What one step returns besides the observation (of the primary follower: the pair's, or the
+/// agent's in a platoon; every follower's are in [`Task::row_terms`] and [`Task::row_reason`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepOutcome {
+    /// The reward (sum of `terms`).
+    pub reward: f64,
+    /// Ended by a failure (anywhere in a platoon).
+    pub terminated: bool,
+    /// Ended by the scenario's duration.
+    pub truncated: bool,
+    /// Why it terminated: the primary follower's own failure (`None` while the episode runs, at
+    /// its end, or when another car of a platoon failed; [`Task::reason`] is the string's).
+    pub reason: Option<TerminationReason>,
+    /// The reward's terms.
+    pub terms: RewardTerms,
+}
+
+/// The complete, restorable state of a [`Task`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskState {
+    /// The cars.
+    pub sim: SimState,
+    /// The episode.
+    pub episode: EpisodeState,
+}
+
+/// One car-following environment: a leader and one follower (the pair) or a platoon.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Task {
+    /// The configuration as given (validated once, when the task was made).
+    cfg: Config,
+    /// The configuration the episode runs: `cfg` with the first follower's and the road's draws.
+    episode: Config,
+    /// Where recorded leaders come from (the trajectory scenario).
+    trajectories: Option<Arc<TrajectorySet>>,
+    /// Each follower's physical parameters this episode.
+    params: Vec<EpisodeParams>,
+    sim: Sim,
+    st: EpisodeState,
+    /// `sim.truths()` now (derived, kept to spare recomputing it per step).
+    truth: Vec<Truth>,
+    /// The controllers of the followers no agent drives.
+    pilots: Vec<Option<Pilot>>,
+    /// The commands of the current step (scratch).
+    cmds: Vec<Command>,
+    /// Each follower's action, controller state and steering before the current step (scratch).
+    plan: Vec<Plan>,
+    /// Each follower's string term of the reward (scratch).
+    string: Vec<f64>,
+}
+
+/// What a step does for one follower, decided before anything moves.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Plan {
+    action: [f64; 2],
+    pilot: Option<ControllerState>,
+    steering: f64,
+}
+
+/// The front axle of follower `i`'s predecessor (the leader, of geometry `leader`, for the
+/// first) in truths `t`, `lf(j)` being follower `j`'s.
+fn front_of_predecessor(leader: &VehicleParams, t: &[Truth], lf: impl Fn(usize) -> f64, i: usize) -> (f64, f64) {
+    if i == 0 {
+        let (l, k) = (&t[0].leader, &t[0].leader_kin);
+        (l.x + leader.lf * k.cos_psi, l.y + leader.lf * k.sin_psi)
+    } else {
+        t[i - 1].follower.front_axle(lf(i - 1))
+    }
+}
+
+impl Task {
+    /// A task at the start of an episode of `cfg.scenario` with `seed`.
+    pub fn new(cfg: &Config, seed: u64) -> Result<Self> {
+        Self::with_trajectories(cfg, None, seed)
+    }
+
+    /// A task whose leaders may come from `trajectories` (the trajectory scenario needs them).
+    pub fn with_trajectories(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        Self::from_valid(cfg, trajectories, seed)
+    }
+
+    /// [`Task::with_trajectories`] for a configuration validated already (a batch of envs
+    /// sharing one validates it once).
+    pub fn from_valid(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
+        let draw = Draw::new(cfg, seed);
+        let scenario = draw.scenario(cfg, trajectories.as_ref(), seed)?;
+        Self::start(cfg, trajectories, draw, scenario, seed)
+    }
+
+    /// A task on a given scenario (e.g. a user-scripted leader).
+    pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        scenario.validate("scenario")?;
+        Self::start(cfg, None, Draw::new(cfg, seed), scenario, seed)
+    }
+
+    fn start(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, draw: Draw, scenario: Scenario, seed: u64) -> Result<Self> {
+        let Draw { episode, followers: params, params: drawn } = draw;
+        let sim_params = episode.sim_params();
+        let first = scenario.follower_start;
+        let gap = cfg.platoon.gap.unwrap_or_else(|| cfg.spacing.desired_gap(first.vx));
+        let starts = if params.len() == 1 {
+            vec![first]
+        } else {
+            // Along the road at the first follower (on its own heading, which the scenario may
+            // draw off the road's, the string would fan out across the lanes).
+            let road = Sim::new(&sim_params, &params[..1], &[first], scenario.clone(), 0)?.truth().road_heading;
+            line_up(&first, &params, gap, road)
+        };
+        let sim = Sim::new(&sim_params, &params, &starts, scenario, noise_seed(seed))?;
+        let n = sim.len();
+        let mut truth = vec![Truth::default(); n];
+        sim.truths(&mut truth);
+        let pilots: Vec<Option<Pilot>> = (0..n).map(|i| Self::pilot(cfg, i)).collect();
+        let followers = (0..n)
+            .map(|i| FollowerEpisode {
+                last_action: [0.0; 2],
+                prev_accel: truth[i].accel,
+                jerk: 0.0,
+                steering_rate: 0.0,
+                terms: RewardTerms::default(),
+                reason: None,
+                pilot: pilots[i].as_ref().and_then(Pilot::initial_state),
+            })
+            .collect();
+        let trails = if cfg.platoon.steering == AutopilotSteering::Trail && pilots.iter().any(Option::is_some) {
+            let front = |i: usize| front_of_predecessor(&episode.vehicle, &truth, |j| params[j].vehicle.lf, i);
+            (0..n).map(|i| pilots[i].is_some().then(|| Trail::straight(front(i), truth[i].road_heading, truth[i].gap() + 30.0))).collect()
+        } else {
+            Vec::new()
+        };
+        let st = EpisodeState { seed, done: false, followers, trails };
+        Ok(Self {
+            cfg: cfg.clone(),
+            episode,
+            trajectories,
+            params: drawn,
+            sim,
+            st,
+            truth,
+            pilots,
+            cmds: vec![Command::default(); n],
+            plan: vec![Plan::default(); n],
+            string: vec![0.0; n],
+        })
+    }
+
+    /// The controller of follower `i`, if no agent drives it: `platoon.controller` on the car it
+    /// believes it drives (its nominal car with `controller.model`'s overrides).
+    fn pilot(cfg: &Config, i: usize) -> Option<Pilot> {
+        if cfg.platoon.is_agent(i) {
+            return None;
+        }
+        let believed = cfg.controller.model.over(&nominal_vehicle(cfg, i));
+        Some(Pilot::new(cfg.platoon.controller, &cfg.controller, cfg.spacing, believed, cfg.timing.control_dt()))
+    }
+
+    /// Starts a new episode with `seed` (the random scenario and any randomised parameters are
+    /// drawn from it).
+    pub fn reset(&mut self, seed: u64) -> Result<()> {
+        *self = Self::from_valid(&self.cfg, self.trajectories.clone(), seed)?;
+        Ok(())
+    }
+
+    /// The configuration, as given.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The configuration the episode runs: the given one with its `randomize` draws (the first
+    /// follower's and the road's).
+    pub fn episode_config(&self) -> &Config {
+        &self.episode
+    }
+
+    /// Number of followers (rows).
+    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
+    pub fn len(&self) -> usize {
+        self.sim.len()
+    }
+
+    /// The follower whose row the single-row accessors read: the agent's (the pair's follower, or
+    /// `platoon.agent_index`), else the first.
+    pub fn primary(&self) -> usize {
+        match self.cfg.platoon.agent_index {
+            Some(k) if k >= 1 => k as usize - 1,
+            _ => 0,
+        }
+    }
+
+    /// The primary follower's physical parameters this episode (drawn by `randomize`, or as
+    /// configured).
+    pub fn params(&self) -> &EpisodeParams {
+        &self.params[self.primary()]
+    }
+
+    /// Follower `i`'s physical parameters this episode.
+    pub fn row_params(&self, i: usize) -> &EpisodeParams {
+        &self.params[i]
+    }
+
+    /// The cars.
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// Whether the episode has ended.
+    pub fn done(&self) -> bool {
+        self.st.done
+    }
+
+    /// Why the episode terminated, if it did: the first follower of the string that failed.
+    pub fn reason(&self) -> Option<TerminationReason> {
+        self.st.followers.iter().find_map(|f| f.reason)
+    }
+
+    /// Why follower `i` ended the episode, if it did (`None` also when another car failed).
+    pub fn row_reason(&self, i: usize) -> Option<TerminationReason> {
+        self.st.followers[i].reason
+    }
+
+    /// The primary follower's last reward terms.
+    pub fn terms(&self) -> RewardTerms {
+        self.st.followers[self.primary()].terms
+    }
+
+    /// Follower `i`'s last reward terms.
+    pub fn row_terms(&self, i: usize) -> RewardTerms {
+        self.st.followers[i].terms
+    }
+
+    /// Follower `i`'s last (clipped) action, its autopilot's where one drives it.
+    pub fn row_action(&self, i: usize) -> [f64; 2] {
+        self.st.followers[i].last_action
+    }
+
+    /// What the primary follower's controller may read now.
+    pub fn input(&self) -> ControllerInput {
+        self.sim.input_of(self.primary())
+    }
+
+    /// One control step of the pair (or of a platoon's one agent) with a normalized action
+    /// (clipped to `[-1, 1]`). A non-finite action is rejected and leaves the state unchanged;
+    /// so is a step after the episode ended.
+    pub fn step(&mut self, action: [f64; 2]) -> Result<StepOutcome> {
+        let n = self.len();
+        if n == 1 {
+            return self.step_rows(&[action]);
+        }
+        let Some(k) = self.cfg.platoon.agent_index.filter(|&k| k >= 1) else {
+            return Err(Error::State(format!("a platoon of {n} followers driven by agents takes one action per follower (step_rows)")));
+        };
+        let mut rows = [[0.0; 2]; MAX_FOLLOWERS as usize];
+        rows[k as usize - 1] = action;
+        self.step_rows(&rows[..n])
+    }
+
+    /// One control step with one normalized action per follower (`actions[i]`, clipped to
+    /// `[-1, 1]`; ignored for the followers a controller drives). A non-finite action is
+    /// rejected and leaves the state unchanged; so is a step after the episode ended. Any
+    /// follower's failure ends the episode for all.
+    pub fn step_rows(&mut self, actions: &[[f64; 2]]) -> Result<StepOutcome> {
+        let n = self.len();
+        if actions.len() != n {
+            return Err(Error::Shape { field: "actions".into(), got: actions.len(), expected: n });
+        }
+        for (i, a) in actions.iter().enumerate() {
+            if !self.cfg.platoon.is_agent(i) {
+                continue;
+            }
+            for (j, name) in ["torque", "steering"].into_iter().enumerate() {
+                if !a[j].is_finite() {
+                    let field = if n == 1 { format!("action[{j}] ({name})") } else { format!("action[{i}, {j}] ({name})") };
+                    return Err(Error::NonFiniteAction { field, value: a[j] });
+                }
+            }
+        }
+        if self.st.done {
+            return Err(Error::State("the episode has ended; call reset() before step()".into()));
+        }
+        self.plan_commands(actions);
+        self.sim.step_all(&self.cmds)?;
+        self.sim.truths(&mut self.truth);
+        self.follow_trails();
+        self.score()
+    }
+
+    /// Every follower's action and command for this step, decided before anything moves: an
+    /// error after it leaves the state as it was.
+    fn plan_commands(&mut self, actions: &[[f64; 2]]) {
+        let cfg = &self.cfg;
+        #[allow(clippy::needless_range_loop)] // one follower's pieces across several vectors
+        for i in 0..self.len() {
+            let nominal = nominal_vehicle(cfg, i);
+            let (a, pilot) = match &self.pilots[i] {
+                Some(p) => {
+                    let (cmd, state) = p.step(self.st.followers[i].pilot, &self.sim.input_of(i));
+                    let trail = self.st.trails.get_mut(i).and_then(Option::as_mut);
+                    let believed = cfg.controller.model.over(&nominal);
+                    let cmd = steer_on_trail(trail, &self.truth[i].follower, &cfg.controller, &believed, cmd);
+                    (command_to_action(cmd, &nominal), state)
+                }
+                None => (clip(actions[i]), None),
+            };
+            self.cmds[i] = action_to_command(a, &nominal);
+            self.plan[i] = Plan { action: a, pilot, steering: self.sim.applied_by(i).steering };
+        }
+    }
+
+    /// The autopilots' trails record where the car in front of each went.
+    fn follow_trails(&mut self) {
+        if self.st.trails.is_empty() {
+            return;
+        }
+        for (i, trail) in self.st.trails.iter_mut().enumerate() {
+            if let Some(trail) = trail {
+                trail.push(front_of_predecessor(&self.episode.vehicle, &self.truth, |j| self.sim.vehicle(j).lf, i));
+            }
+        }
+    }
+
+    /// Every follower's jerk, steering rate, termination and reward after a step.
+    fn score(&mut self) -> Result<StepOutcome> {
+        let cfg = &self.cfg;
+        let dt = cfg.timing.control_dt();
+        let edges = self.sim.scenario().edges;
+        let finite = self.sim.is_finite();
+        let mut terminated = false;
+        for (i, (f, truth)) in self.st.followers.iter_mut().zip(&self.truth).enumerate() {
+            let plan = self.plan[i];
+            let steering = self.sim.applied_by(i).steering;
+            f.jerk = (truth.accel - f.prev_accel) / dt;
+            f.steering_rate = (steering - plan.steering) / dt;
+            f.prev_accel = truth.accel;
+            f.last_action = plan.action;
+            if plan.pilot.is_some() {
+                f.pilot = plan.pilot;
+            }
+            f.reason = decide(&cfg.termination, edges, truth, finite);
+            terminated |= f.reason.is_some();
+            f.terms = step_terms(&cfg.reward, &cfg.spacing, truth, f.reason, f.jerk, f.steering_rate, dt);
+        }
+        let p = &cfg.platoon;
+        if p.string_weight > 0.0 && finite {
+            string_terms(&cfg.reward, &cfg.spacing, p.string_weight, p.string_scope, &self.truth, dt, &mut self.string);
+            for (f, &s) in self.st.followers.iter_mut().zip(&self.string) {
+                f.terms.string = s;
+            }
+        }
+        let truncated = !terminated && self.sim.finished();
+        self.st.done = terminated || truncated;
+        let primary = &self.st.followers[self.primary()];
+        Ok(StepOutcome { reward: primary.terms.total(), terminated, truncated, reason: primary.reason, terms: primary.terms })
+    }
+
+    /// Writes the primary follower's observation (scaled, clipped, never NaN) into
+    /// `out[..mode.len()]`.
+    pub fn observe(&self, out: &mut [f32]) {
+        self.observe_row(self.primary(), out);
+    }
+
+    /// Writes follower `i`'s observation into `out[..mode.len()]`.
+    pub fn observe_row(&self, i: usize, out: &mut [f32]) {
+        self.observe_as(i, self.cfg.observation, out);
+    }
+
+    /// Writes follower `i`'s privileged (`"full"`) observation into `out[..16]`, whatever the
+    /// configured mode: a centralised critic's view.
+    pub fn observe_full(&self, i: usize, out: &mut [f32]) {
+        self.observe_as(i, ObservationMode::Full, out);
+    }
+
+    fn observe_as(&self, i: usize, mode: ObservationMode, out: &mut [f32]) {
+        let input = self.sim.input_of(i);
+        let v = values(mode, &self.cfg.spacing, &self.truth[i], &input.meas, &input.est, self.st.followers[i].last_action);
+        scale_into(mode, &v, out);
+    }
+
+    /// The primary follower's diagnostics of [`INFO_FIELDS`], in order.
+    pub fn info_values(&self) -> [f64; INFO_LEN] {
+        self.info_row(self.primary())
+    }
+
+    /// Follower `i`'s diagnostics of [`INFO_FIELDS`], in order.
+    pub fn info_row(&self, i: usize) -> [f64; INFO_LEN] {
+        let f = &self.st.followers[i];
+        info_row(&self.cfg.spacing, &self.truth[i], &self.sim.estimates_of(i), self.sim.applied_by(i), f.jerk, f.steering_rate, f.reason)
+    }
+
+    /// The road from `behind` metres behind the leader to `ahead` metres ahead, from the
+    /// scenario's own geometry (for drawing).
+    pub fn road_outline(&self, behind: f64, ahead: f64) -> RoadOutline {
+        let e = &self.episode;
+        self.sim.scenario().road_outline(&e.road, e.trajectory.corridor, self.sim.state().leader.s, behind, ahead)
+    }
+
+    /// A copy of the full state, to branch rollouts.
+    pub fn state(&self) -> TaskState {
+        TaskState { sim: self.sim.state().clone(), episode: self.st.clone() }
+    }
+
+    /// Restores a state taken from a task with the same configuration.
+    pub fn set_state(&mut self, mut st: TaskState) -> Result<()> {
+        if let LeaderModel::Recorded(r) = &mut st.sim.scenario.leader {
+            let set = self.trajectories.as_ref().ok_or_else(|| Error::State("the state replays a recorded leader, but this env has no trajectories".into()))?;
+            r.attach(set)?;
+        }
+        let n = self.len();
+        if st.episode.followers.len() != n || st.sim.followers.len() != n {
+            return Err(Error::State(format!("the state is of {} followers, this env has {n}", st.episode.followers.len())));
+        }
+        if st.episode.followers.iter().zip(&self.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_))))
+            || st.episode.trails.len() != self.st.trails.len()
+            || st.episode.trails.iter().zip(&self.st.trails).any(|(a, b)| a.is_some() != b.is_some())
+        {
+            return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index, controller or steering)".into()));
+        }
+        let draw = Draw::new(&self.cfg, st.episode.seed);
+        if draw.episode == self.episode && (0..n).all(|i| draw.followers[i].vehicle == *self.sim.vehicle(i)) {
+            self.sim.set_state(st.sim)?;
+        } else {
+            // Another episode's draw of the randomised parameters; nothing changes on an error.
+            let starts: Vec<VehicleState> = st.sim.followers.iter().map(|f| f.vehicle).collect();
+            let mut sim = Sim::new(&draw.episode.sim_params(), &draw.followers, &starts, st.sim.scenario.clone(), 0)?;
+            sim.set_state(st.sim)?;
+            self.sim = sim;
+            self.episode = draw.episode;
+        }
+        self.params = draw.params;
+        self.st = st.episode;
+        self.sim.truths(&mut self.truth);
+        Ok(())
+    }
+
+    /// Follower `i`'s parameters in the episode running (for the recorded replay).
+    pub(crate) fn follower_params(&self, i: usize) -> FollowerParams {
+        FollowerParams { vehicle: *self.sim.vehicle(i), sensors: self.episode.sensors, actuators: self.episode.actuators }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::observation::{OBS_BOUND, OBS_MAX};
+
+    #[test]
+    fn non_finite_action_is_rejected_and_changes_nothing() {
+        let mut task = Task::new(&Config::default(), 0).unwrap();
+        let before = task.state();
+        let e = task.step([f64::NAN, 0.0]).unwrap_err().to_string();
+        assert_eq!(e, "action[0] (torque) must be finite, got NaN");
+        assert!(task.step([0.0, f64::INFINITY]).unwrap_err().to_string().contains("action[1] (steering)"));
+        assert_eq!(task.state(), before);
+    }
+
+    #[test]
+    fn flooring_it_into_the_leader_ends_in_a_collision() {
+        let mut task = Task::new(&Config::default(), 0).unwrap();
+        let mut last = StepOutcome::default();
+        for _ in 0..2000 {
+            last = task.step([1.0, 0.0]).unwrap();
+            if last.terminated {
+                break;
+            }
+        }
+        assert_eq!(last.reason, Some(TerminationReason::Collision));
+        assert_eq!(last.terms.penalty, -20.0);
+        assert!(task.step([0.0, 0.0]).unwrap_err().to_string().contains("reset"));
+        let info = task.info_values();
+        assert_eq!(info[INFO_LEN - 1], 1.0, "termination code of a collision");
+    }
+
+    #[test]
+    fn steering_hard_leaves_the_road() {
+        let mut task = Task::new(&Config::default(), 0).unwrap();
+        let mut reason = None;
+        for _ in 0..2000 {
+            let o = task.step([0.0, 1.0]).unwrap();
+            if o.terminated {
+                reason = o.reason;
+                break;
+            }
+        }
+        assert!(matches!(reason, Some(TerminationReason::OffRoad | TerminationReason::SpinOut)), "{reason:?}");
+    }
+
+    #[test]
+    fn observation_is_scaled_and_clipped() {
+        let task = Task::new(&Config::default(), 0).unwrap();
+        let mut obs = [f32::NAN; OBS_MAX];
+        task.observe(&mut obs);
+        // Lane change start: gap 20 m, speeds 16.66 m/s.
+        assert!((obs[0] - 20.0 / 50.0).abs() < 1e-6);
+        assert!((obs[1] - (-15.32 / 20.0)).abs() < 1e-6);
+        assert!((obs[4] - 16.66 / 30.0).abs() < 1e-6);
+        assert!(obs.iter().all(|o| o.is_finite() && o.abs() <= OBS_BOUND as f32));
+    }
+
+    #[test]
+    fn truncates_at_the_scenario_end() {
+        let cfg = Config { timing: crate::sim::TimingParams { physics_hz: 1000.0, control_hz: 10.0 }, ..Default::default() };
+        let mut task = Task::new(&cfg, 0).unwrap();
+        let mut steps = 0;
+        loop {
+            // Hold speed, no steering: the leader changes lanes, the follower does not.
+            let o = task.step([0.06, 0.0]).unwrap();
+            steps += 1;
+            if o.terminated || o.truncated {
+                assert!(o.truncated, "{:?}", o.reason);
+                break;
+            }
+        }
+        assert_eq!(steps, 200, "20 s at 10 Hz");
+    }
+}
