@@ -17,7 +17,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import carfollow
-from carfollow.evaluation import rollouts, summarize
+from carfollow.evaluation import rollouts
+from carfollow.metrics import summarize
 from carfollow.trajectories import highd, ngsim, read, sumo, write
 
 
@@ -89,6 +90,31 @@ def test_bad_files_name_the_file_the_row_and_the_column(tmp_path: Path, header: 
     with pytest.raises(carfollow.ConfigError) as err:
         carfollow.trajectories.load(str(path))
     assert message in str(err.value) and str(path) in str(err.value), str(err.value)
+
+
+def test_npz_files_that_are_not_trajectory_files_name_the_file_and_what_is_wrong(tmp_path: Path) -> None:
+    cases = {
+        "bytes.npz": "is not an .npz archive",
+        "objects.npz": "column t cannot be read without unpickling Python objects",
+        "columns.npz": "column t has shape (4, 2); every column is one-dimensional",
+        "strings.npz": "column x holds values of dtype <U1, not numbers",
+    }
+    (tmp_path / "bytes.npz").write_bytes(np.random.default_rng(0).bytes(300))
+    np.savez(tmp_path / "objects.npz", t=np.array([0.0, 1.0], dtype=object), x=np.zeros(2), y=np.zeros(2))
+    np.savez(tmp_path / "columns.npz", t=np.zeros((4, 2)), x=np.zeros((4, 2)), y=np.zeros((4, 2)))
+    np.savez(tmp_path / "strings.npz", t=np.zeros(2), x=np.array(["a", "b"]), y=np.zeros(2))
+    for name, message in cases.items():
+        path = tmp_path / name
+        with pytest.raises(carfollow.ConfigError) as err:
+            gym.make("carfollow/Trajectory-v0", trajectory={"file": str(path)})
+        assert str(path) in str(err.value) and message in str(err.value), str(err.value)
+
+
+def test_a_leader_driving_towards_minus_x_is_refused(tmp_path: Path) -> None:
+    # The other carriageway of a highway, not turned around: the format's x runs along the road.
+    path = _csv(tmp_path / "backwards.csv", "t,x,y", _rows(50, lambda k: (0.1 * k, -2.0 * k, 0.0)))
+    with pytest.raises(carfollow.ConfigError, match=r"row 2, column x, y: the car drives towards -x"):
+        gym.make("carfollow/Trajectory-v0", trajectory={"file": str(path)})
 
 
 def test_episodes_longer_than_a_trajectory_and_missing_files_are_refused(pair_csv: Path) -> None:

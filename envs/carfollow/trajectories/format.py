@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import math
+import zipfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,31 @@ def _columns_csv(path: Path) -> tuple[dict[str, list[str]], list[int]]:
     return cols, rows
 
 
+def _columns_npz(path: Path) -> dict[str, np.ndarray]:
+    """The columns of an ``.npz`` file, each a one-dimensional array of numbers (or of strings, for
+    ``id``), with errors naming the file and the column."""
+    if not zipfile.is_zipfile(path):
+        raise _fail(path, "is not an .npz archive (a zip file of named NumPy arrays, one per column): write it with "
+                    "numpy.savez or carfollow.trajectories.write")  # fmt: skip
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise _fail(path, f"is a damaged .npz archive ({e})") from None
+    out: dict[str, np.ndarray] = {}
+    with z:
+        for k in z.files:
+            try:
+                v = z[k]
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+                raise _fail(path, f"column {k} cannot be read without unpickling Python objects ({e})") from None
+            if v.ndim != 1:
+                raise _fail(path, f"column {k} has shape {v.shape}; every column is one-dimensional, a value per row")
+            if v.dtype.kind not in ("fiub" if k != "id" else "fiubUS"):
+                raise _fail(path, f"column {k} holds values of dtype {v.dtype}, not numbers")
+            out[k] = v
+    return out
+
+
 def _numbers(path: Path, name: str, cells: Sequence[Any], rows: Sequence[int]) -> np.ndarray:
     try:
         return np.asarray(cells, dtype=np.float64)
@@ -101,8 +127,7 @@ def read(path: str | Path) -> list[Track]:
     if not path.exists():
         raise ConfigError(f"no trajectory file at {path}")
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            raw: dict[str, Any] = {k: z[k] for k in z.files}
+        raw: dict[str, Any] = _columns_npz(path)
         lengths = {k: len(v) for k, v in raw.items()}
         if len(set(lengths.values())) > 1:
             raise _fail(path, f"columns of different lengths: {lengths}")
