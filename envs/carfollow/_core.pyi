@@ -1,5 +1,6 @@
 """Type stubs of the Rust extension module ``carfollow._core`` (checked by ``mypy.stubtest``)."""
 
+from collections.abc import Sequence
 from typing import Any, final
 
 import numpy as np
@@ -20,6 +21,7 @@ __all__ = [
     "FRONT_OVERHANG",
     "MAX_FOLLOWERS",
     "REAR_OVERHANG",
+    "SIMD",
     "ClassicalController",
     "CoreBatch",
     "CoreEnv",
@@ -46,6 +48,7 @@ AUTOPILOTS: list[str]
 MAX_FOLLOWERS: int
 FRONT_OVERHANG: float
 REAR_OVERHANG: float
+SIMD: str
 __version__: str
 
 _BatchResult = tuple[
@@ -129,7 +132,7 @@ class CoreBatch:
         threads: int = 0,
         trajectories: TrajectorySet | None = None,
     ) -> CoreBatch: ...
-    def episode_params(self) -> npt.NDArray[np.float64]: ...
+    def episode_params(self, envs: Sequence[int] | None = None) -> npt.NDArray[np.float64]: ...
     @property
     def rows(self) -> int: ...
     @property

@@ -220,6 +220,7 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.metadata = {**self.metadata, "render_fps": self.config["timing"]["control_hz"]}
         self.render_mode = None
         self._done: np.ndarray | None = None
+        self._params = np.zeros((self.num_envs, len(_core.PARAM_FIELDS)))
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
@@ -229,7 +230,8 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         super().reset(seed=seed if isinstance(seed, (int, type(None))) else None)
         obs, info, terms = self._b.reset(seed)
         self._done = np.zeros(self.num_envs, bool)
-        return obs, info_dict(info, terms, (self._b.core.episode_params(), np.ones(self.num_envs, bool)))
+        self._params = self._b.core.episode_params()
+        return obs, info_dict(info, terms, (self._params.copy(), np.ones(self.num_envs, bool)))
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._done is None:
@@ -238,7 +240,12 @@ class CarFollowVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs, rewards, terminated, truncated, info, terms = self._b.step(actions, reset)
         truncated = self._b.time_limit(truncated, reset)
         self._done = terminated | truncated
-        params = (self._b.core.episode_params(), reset.copy()) if reset.any() else None
+        params = None
+        if reset.any():
+            # Only the envs that restarted drew new parameters.
+            started = np.flatnonzero(reset)
+            self._params[started] = self._b.core.episode_params(started.tolist())
+            params = (self._params.copy(), reset.copy())
         return obs, rewards, terminated, truncated, info_dict(info, terms, params)
 
     def get_state(self, i: int) -> dict[str, Any]:

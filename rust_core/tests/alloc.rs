@@ -37,7 +37,8 @@ fn cfg() -> Config {
 fn stepping_allocates_nothing() {
     // Hold the leader's speed and steer nowhere: most episodes run; any that end are not
     // stepped again (no reset is requested in the measured window).
-    let n = 16;
+    // Two blocks of eight envs in SIMD lanes and one of five (three padding lanes).
+    let n = 21;
     let seeds: Vec<u64> = (0..n as u64).collect();
     // One thread: the batch steps on this thread, so what is counted is the project's code
     // alone (a pool's scheduler may allocate now and then for its own queues under load).

@@ -49,12 +49,11 @@ fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-#[test]
-fn batch_matches_single_envs_for_any_thread_count() {
-    let cfgs = configs();
+/// Steps `cfgs` in a batch on `threads` threads against one [`Task`] per env stepped alone,
+/// with next-step autoresets, for `steps` steps: every output bit for bit.
+fn check_parity(cfgs: &[Config], steps: usize, threads: &[usize]) {
     let n = cfgs.len();
     let seeds: Vec<u64> = (0..n as u64).map(|i| 100 + i).collect();
-    let steps = 600;
 
     // Reference: one Task per env, stepped alone, with autoreset after each episode end.
     let mut singles: Vec<Task> = cfgs.iter().zip(&seeds).map(|(c, &s)| Task::new(c, s).unwrap()).collect();
@@ -83,8 +82,8 @@ fn batch_matches_single_envs_for_any_thread_count() {
     }
     assert!(reset_count.iter().any(|&c| c > 0), "the run must exercise autoreset");
 
-    for threads in [0, 1, 2, 3] {
-        let mut batch = Batch::new(&cfgs, &seeds, threads).unwrap();
+    for &threads in threads {
+        let mut batch = Batch::new(cfgs, &seeds, threads).unwrap();
         let mut buf = BatchBuffers::for_batch(&batch);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut done = vec![false; n];
@@ -102,14 +101,43 @@ fn batch_matches_single_envs_for_any_thread_count() {
             let d = batch.obs_len();
             for (i, (obs, r, term, trunc, info, terms)) in row.iter().enumerate() {
                 assert_eq!(&buf.obs[i * d..(i + 1) * d], &obs[..d], "obs, env {i}, step {k}, {threads} threads");
-                assert_eq!(buf.rewards[i].to_bits(), r.to_bits());
-                assert_eq!((buf.terminated[i], buf.truncated[i]), (*term, *trunc));
-                assert_eq!(bits(&buf.info[i * INFO_LEN..(i + 1) * INFO_LEN]), bits(info));
-                assert_eq!(bits(&buf.terms[i * TERMS_LEN..(i + 1) * TERMS_LEN]), bits(terms));
+                assert_eq!(buf.rewards[i].to_bits(), r.to_bits(), "reward, env {i}, step {k}");
+                assert_eq!((buf.terminated[i], buf.truncated[i]), (*term, *trunc), "flags, env {i}, step {k}");
+                assert_eq!(bits(&buf.info[i * INFO_LEN..(i + 1) * INFO_LEN]), bits(info), "info, env {i}, step {k}");
+                assert_eq!(bits(&buf.terms[i * TERMS_LEN..(i + 1) * TERMS_LEN]), bits(terms), "terms, env {i}, step {k}");
                 done[i] = *term || *trunc;
             }
         }
+        // A copy of an env taken out of its lane continues as the single env does.
+        for i in [0, n / 2, n - 1] {
+            assert_eq!(batch.state(i).unwrap(), singles[i].state(), "state of env {i}");
+        }
     }
+}
+
+#[test]
+fn batch_matches_single_envs_for_any_thread_count() {
+    check_parity(&configs(), 600, &[0, 1, 2, 3]);
+}
+
+#[test]
+fn envs_stepped_in_simd_lanes_match_single_envs() {
+    // Blocks of eight envs share one sim of eight lanes when their rates agree, whatever else
+    // differs (scenarios, sensors, actuators, tire models, draws): 22 envs make a block of
+    // eight mixed ones, a block holding the 20 Hz env (stepped env by env), and a block of six
+    // (two padding lanes).
+    let mut fiala = Config { scenario: ScenarioName::Random, ..Default::default() };
+    fiala.vehicle.tire_model = TireModel::Fiala;
+    fiala.road.surface = Surface::Wet;
+    let cfgs = configs();
+    let same_rate: Vec<Config> = cfgs.iter().filter(|c| c.timing.control_hz == 100.0).cloned().chain([fiala]).collect();
+    let slow = cfgs.iter().find(|c| c.timing.control_hz != 100.0).unwrap().clone();
+    let mut mixed: Vec<Config> = same_rate.iter().cycle().take(8).cloned().collect();
+    mixed.extend(same_rate.iter().cycle().skip(3).take(4).cloned());
+    mixed.push(slow);
+    mixed.extend(same_rate.iter().cycle().skip(1).take(9).cloned());
+    assert_eq!(mixed.len(), 22);
+    check_parity(&mixed, 400, &[1, 2]);
 }
 
 #[test]

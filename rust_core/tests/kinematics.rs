@@ -18,7 +18,7 @@ fn leader_at(l0: [f64; 5], a: f64, rdot: f64, t: f64) -> (f64, f64, f64) {
     let dt = t / n as f64;
     let mut x = SVector::<f64, 5>::from(l0);
     for k in 0..n {
-        x = rk4(f, k as f64 * dt, &x, dt);
+        x = rk4(&f, k as f64 * dt, &x, dt);
     }
     (x[0], x[1], x[2])
 }
@@ -28,7 +28,7 @@ fn follower_at(f0: VehicleState, cmd: Command, p: &VehicleParams, t: f64) -> Veh
     let dt = t / n as f64;
     let mut x = f0.to_vector();
     for k in 0..n {
-        x = rk4(|_t, v| vehicle::derivative(&VehicleState::from_vector(v), &cmd, p).to_vector(), k as f64 * dt, &x, dt);
+        x = rk4(&|_t, v: &SVector<f64, 6>| vehicle::derivative(&VehicleState::from_vector(v), &cmd, p).to_vector(), k as f64 * dt, &x, dt);
     }
     VehicleState::from_vector(&x)
 }

@@ -21,7 +21,7 @@ fn step(m: &VehicleModel, s: &VehicleState, cmd: &Command) -> VehicleState {
         let v = VehicleState::from_vector(x);
         m.derivative(&v, v.psi.sin_cos(), cmd).to_vector()
     };
-    let mut next = VehicleState::from_vector(&rk4(rhs, 0.0, &s.to_vector(), DT));
+    let mut next = VehicleState::from_vector(&rk4(&rhs, 0.0, &s.to_vector(), DT));
     next.vx = next.vx.max(0.0);
     next
 }

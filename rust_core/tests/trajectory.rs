@@ -144,7 +144,7 @@ fn batch_and_snapshots_replay_recorded_leaders_bit_for_bit() {
             batch.step_or_reset(&[0.1, 0.0, 0.2, 0.0, 0.0, 0.01, 0.15, 0.0], &[false; 4], &[0; 4], buf.out()).unwrap();
             for (i, task) in fresh.iter_mut().enumerate() {
                 task.step([[0.1, 0.0], [0.2, 0.0], [0.0, 0.01], [0.15, 0.0]][i]).unwrap();
-                assert_eq!(task.info_values().map(f64::to_bits), batch.tasks()[i].info_values().map(f64::to_bits));
+                assert_eq!(task.info_values().map(f64::to_bits), batch.task(i).unwrap().info_values().map(f64::to_bits));
             }
         }
     }

@@ -4,17 +4,26 @@
 //!
 //! Every env has the same number of followers `rows` (1 for pairs); each follower is a row of
 //! the outputs (`n * rows` rows, env by env) and takes a row of actions. Resets are per env.
+//!
+//! The envs are stored in blocks of [`WIDTH`] consecutive ones: their configurations, episodes
+//! and controllers side by side ([`TaskCore`]), their cars the lanes of one [`Sim`] stepped in
+//! SIMD registers (the same arithmetic as one env alone, lane by lane). A block is one job of
+//! the thread pool.
 
 use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use crate::task::config::Config;
 use crate::error::{Error, Result, inconsistent};
-use crate::task::reward::RewardTerms;
-use crate::task::Task;
-use crate::task::info::INFO_LEN;
 use crate::leader::recorded::TrajectorySet;
+use crate::model::lanes::{LaneMask, WIDTH, Wide};
+use crate::model::vehicle::Command;
+use crate::sim::Sim;
+use crate::task::config::Config;
+use crate::task::info::INFO_LEN;
+use crate::task::randomize::EpisodeParams;
+use crate::task::reward::RewardTerms;
+use crate::task::{Task, TaskCore, TaskState, check_actions};
 
 /// Number of reward terms per env in [`BatchOut::terms`].
 pub const TERMS_LEN: usize = RewardTerms::NAMES.len();
@@ -80,18 +89,56 @@ impl BatchBuffers {
     }
 }
 
-/// A batch of [`Task`]s.
+/// A batch of envs: [`Task`]s, stored as blocks of up to [`WIDTH`] consecutive envs whose cars
+/// are the lanes of one [`Sim`] (struct of arrays, stepped in SIMD lanes).
 #[derive(Debug)]
 pub struct Batch {
-    tasks: Vec<Task>,
+    blocks: Vec<Block>,
+    n: usize,
     obs_len: usize,
     rows: usize,
     workers: Workers,
 }
 
-/// One env's share of a step, as the zipped iterators yield it: its index and task, then its rows
-/// of observations, diagnostics and reward terms, and of rewards and flags.
-type EnvRows<'a> = (((((usize, &'a mut Task), &'a mut [f32]), &'a mut [f64]), &'a mut [f64]), ((&'a mut [f64], &'a mut [bool]), &'a mut [bool]));
+/// Up to [`WIDTH`] consecutive envs: their cores and their cars.
+#[derive(Debug)]
+struct Block {
+    cores: Vec<TaskCore>,
+    cars: Cars,
+    /// Every lane's commands, follower by follower (scratch).
+    cmds: Vec<Command>,
+    /// Each env's agents (a bit per follower) and whether its episode has ended: what the
+    /// checks before a step read, without touching the envs.
+    agents: [u64; WIDTH],
+    done: [bool; WIDTH],
+}
+
+/// The cars of a block.
+#[derive(Debug)]
+enum Cars {
+    /// One sim whose lanes are the block's envs (lanes past them: copies of the first, unread).
+    Lanes(Box<Sim<Wide>>),
+    /// One sim per env: envs of different rates, or too few to fill lanes.
+    Each(Vec<Sim>),
+}
+
+/// Fewest envs a block steps in lanes: below it, the padding lanes' arithmetic would cost more
+/// than stepping each env alone.
+const MIN_LANES: usize = 4;
+
+/// One block's share of a step, as the zipped iterators yield it: its index and block, then its
+/// rows of observations, diagnostics and reward terms, and of rewards and flags.
+type BlockRows<'a> = (usize, (&'a mut Block, (((&'a mut [f32], &'a mut [f64]), &'a mut [f64]), ((&'a mut [f64], &'a mut [bool]), &'a mut [bool]))));
+
+/// One block's share of a step: its outputs, env by env.
+struct BlockOut<'a> {
+    obs: &'a mut [f32],
+    info: &'a mut [f64],
+    terms: &'a mut [f64],
+    rewards: &'a mut [f64],
+    terminated: &'a mut [bool],
+    truncated: &'a mut [bool],
+}
 
 /// Where a batch steps its envs.
 #[derive(Debug)]
@@ -104,8 +151,117 @@ enum Workers {
     Pool(rayon::ThreadPool),
 }
 
-/// Envs per rayon job: enough work per job to amortize scheduling.
-const MIN_CHUNK: usize = 8;
+/// Binds `$l` to env `$e`'s cars in `$cars` (a [`Cars`]) for `$body`, whichever form they take.
+macro_rules! with_lane {
+    ($cars:expr, $e:expr, |$l:ident| $body:expr) => {
+        match $cars {
+            Cars::Lanes(sim) => {
+                let $l = sim.lane($e);
+                $body
+            }
+            Cars::Each(sims) => {
+                let $l = sims[$e].env();
+                $body
+            }
+        }
+    };
+}
+
+impl Block {
+    /// The block of `tasks` (consecutive envs of one batch, at most [`WIDTH`]).
+    fn new(tasks: Vec<Task>) -> Self {
+        let rows = tasks[0].len();
+        let (cores, sims): (Vec<TaskCore>, Vec<Sim>) = tasks.into_iter().map(Task::into_parts).unzip();
+        let timing = |s: &Sim| (s.params().timing.physics_hz, s.params().timing.control_hz);
+        let cars = if sims.len() >= MIN_LANES && sims.iter().all(|s| timing(s) == timing(&sims[0])) {
+            // Lanes past the envs copy the first: never stepped on their own, never read.
+            let lanes: Vec<&Sim> = (0..WIDTH).map(|j| sims.get(j).unwrap_or(&sims[0])).collect();
+            Cars::Lanes(Box::new(Sim::gather(&lanes).expect("the lanes share their rates and followers")))
+        } else {
+            Cars::Each(sims)
+        };
+        let mut agents = [0; WIDTH];
+        for (a, core) in agents.iter_mut().zip(&cores) {
+            *a = core.agents();
+        }
+        Self { cores, cars, cmds: vec![Command::default(); rows * WIDTH], agents, done: [false; WIDTH] }
+    }
+
+    /// Env `e` as a task of its own.
+    fn task(&self, e: usize) -> Task {
+        let sim = match &self.cars {
+            Cars::Lanes(sim) => sim.take(e),
+            Cars::Each(sims) => sims[e].clone(),
+        };
+        Task::of(self.cores[e].clone(), sim)
+    }
+
+    /// Env `e` becomes `task` (of its configuration).
+    fn put(&mut self, e: usize, task: Task) -> Result<()> {
+        let (core, sim) = task.into_parts();
+        match &mut self.cars {
+            Cars::Lanes(lanes) => lanes.put(e, &sim)?,
+            Cars::Each(sims) => sims[e] = sim,
+        }
+        (self.agents[e], self.done[e]) = (core.agents(), core.done());
+        self.cores[e] = core;
+        Ok(())
+    }
+
+    /// Steps the block's envs (`actions`: theirs, two per row), except where `reset` says to
+    /// restart with `seeds` (or, without actions, only observes), and writes their outputs.
+    fn run(&mut self, actions: Option<&[f64]>, reset: &[bool], seeds: &[u64], out: BlockOut<'_>) -> Result<()> {
+        let rows = self.cmds.len() / WIDTH;
+        let nb = self.cores.len();
+        let mut stepped = [false; WIDTH];
+        if let Some(actions) = actions {
+            for e in (0..nb).filter(|&e| !reset[e]) {
+                let (pairs, _) = actions[2 * rows * e..2 * rows * (e + 1)].as_chunks::<2>();
+                // Planned from the cars before any moves (lanes are independent).
+                let core = &mut self.cores[e];
+                with_lane!(&self.cars, e, |lane| core.plan_commands(lane, pairs));
+                for (i, c) in core.commands().iter().enumerate() {
+                    self.cmds[i * WIDTH + e] = *c;
+                }
+                stepped[e] = true;
+            }
+            match &mut self.cars {
+                Cars::Lanes(sim) => sim.step_lanes(&self.cmds, LaneMask::new(stepped))?,
+                Cars::Each(sims) => {
+                    for e in (0..nb).filter(|&e| stepped[e]) {
+                        sims[e].step_all(self.cores[e].commands())?;
+                    }
+                }
+            }
+        }
+        let obs_len = out.obs.len() / (nb * rows);
+        for e in 0..nb {
+            let (mut done, mut cut) = (false, false);
+            if reset[e] {
+                let task = self.cores[e].restart(seeds[e])?;
+                self.put(e, task)?;
+            } else if stepped[e] {
+                let core = &mut self.cores[e];
+                let step = with_lane!(&self.cars, e, |lane| core.finish_step(lane));
+                (done, cut) = (step.terminated, step.truncated);
+                self.done[e] = done || cut;
+            }
+            let core = &self.cores[e];
+            for k in 0..rows {
+                let r = e * rows + k;
+                out.rewards[r] = if stepped[e] { core.row_terms(k).total() } else { 0.0 };
+                (out.terminated[r], out.truncated[r]) = (done, cut);
+                let (o, info) = (&mut out.obs[r * obs_len..(r + 1) * obs_len], &mut out.info[r * INFO_LEN..(r + 1) * INFO_LEN]);
+                with_lane!(&self.cars, e, |lane| {
+                    core.observe_row(lane, k, o);
+                    info.copy_from_slice(&core.info_row(lane, k));
+                });
+                out.terms[r * TERMS_LEN..(r + 1) * TERMS_LEN].copy_from_slice(&core.row_terms(k).values());
+            }
+        }
+        Ok(())
+    }
+}
 
 impl Batch {
     /// `cfgs.len()` envs, env `i` with `cfgs[i]` and `seeds[i]`. All must observe in the same
@@ -146,8 +302,9 @@ impl Batch {
                 c.validate()?;
             }
         }
-        let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::from_valid(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
-        Ok(Self { tasks, obs_len: mode.len(), rows: rows as usize, workers })
+        let mut tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::from_valid(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?.into_iter();
+        let blocks = (0..cfgs.len().div_ceil(WIDTH)).map(|_| Block::new(tasks.by_ref().take(WIDTH).collect())).collect();
+        Ok(Self { blocks, n: cfgs.len(), obs_len: mode.len(), rows: rows as usize, workers })
     }
 
     /// `n` envs sharing one configuration.
@@ -157,12 +314,12 @@ impl Batch {
 
     /// Number of envs.
     pub fn len(&self) -> usize {
-        self.tasks.len()
+        self.n
     }
 
     /// Whether the batch is empty (never: construction needs one env).
     pub fn is_empty(&self) -> bool {
-        self.tasks.is_empty()
+        self.n == 0
     }
 
     /// Observation length of every row.
@@ -175,15 +332,43 @@ impl Batch {
         self.rows
     }
 
-    /// The envs.
-    pub fn tasks(&self) -> &[Task] {
-        &self.tasks
+    fn locate(&self, i: usize) -> Result<(usize, usize)> {
+        if i >= self.n {
+            return Err(Error::State(format!("env index {i} out of range for {} envs", self.n)));
+        }
+        Ok((i / WIDTH, i % WIDTH))
     }
 
-    /// Env `i`, mutable (for snapshots and restores).
-    pub fn task_mut(&mut self, i: usize) -> Result<&mut Task> {
-        let n = self.tasks.len();
-        self.tasks.get_mut(i).ok_or_else(|| Error::State(format!("env index {i} out of range for {n} envs")))
+    /// Env `i`'s configuration, as given.
+    pub fn config(&self, i: usize) -> Result<&Config> {
+        let (b, e) = self.locate(i)?;
+        Ok(self.blocks[b].cores[e].config())
+    }
+
+    /// Env `i`'s primary follower's physical parameters this episode.
+    pub fn params(&self, i: usize) -> Result<&EpisodeParams> {
+        let (b, e) = self.locate(i)?;
+        Ok(self.blocks[b].cores[e].params())
+    }
+
+    /// Env `i` as a task of its own (a copy: stepping it leaves the batch as it is).
+    pub fn task(&self, i: usize) -> Result<Task> {
+        let (b, e) = self.locate(i)?;
+        Ok(self.blocks[b].task(e))
+    }
+
+    /// Env `i`'s complete state.
+    pub fn state(&self, i: usize) -> Result<TaskState> {
+        Ok(self.task(i)?.state())
+    }
+
+    /// Restores env `i` from a state of an env with the same configuration; nothing changes on
+    /// an error.
+    pub fn set_state(&mut self, i: usize, st: TaskState) -> Result<()> {
+        let mut task = self.task(i)?;
+        task.set_state(st)?;
+        let (b, e) = self.locate(i)?;
+        self.blocks[b].put(e, task)
     }
 
     fn check_out(&self, out: &BatchOut<'_>) -> Result<()> {
@@ -238,68 +423,38 @@ impl Batch {
         self.check_out(&out)?;
         let rows = self.rows;
         if let Some(actions) = actions {
-            for (i, (task, a)) in self.tasks.iter().zip(actions.chunks_exact(2 * rows)).enumerate() {
-                if reset[i] {
-                    continue;
-                }
-                for (k, pair) in a.chunks_exact(2).enumerate() {
-                    if !task.config().platoon.is_agent(k) {
-                        continue;
-                    }
-                    for (j, name) in ["torque", "steering"].into_iter().enumerate() {
-                        if !pair[j].is_finite() {
-                            let at = if rows == 1 { format!("{i}, {j}") } else { format!("{i}, {k}, {j}") };
-                            return Err(Error::NonFiniteAction { field: format!("actions[{at}] ({name})"), value: pair[j] });
-                        }
-                    }
-                }
-                if task.done() {
-                    return Err(Error::State(format!("env {i} has ended its episode; reset it before stepping")));
-                }
+            for i in (0..n).filter(|&i| !reset[i]) {
+                let (b, e) = (&self.blocks[i / WIDTH], i % WIDTH);
+                let (pairs, _) = actions[2 * rows * i..2 * rows * (i + 1)].as_chunks::<2>();
+                check_actions(pairs, b.agents[e], b.done[e], Some(i))?;
             }
         }
-        let obs_len = self.obs_len;
+        let (obs_len, a_len) = (self.obs_len, 2 * rows);
         let BatchOut { obs, rewards, terminated, truncated, info, terms } = out;
-        // One env: its action, or its reset, and all of its rows of output.
-        let one = |(((((i, task), o), inf), te), ((r, term), trunc)): EnvRows<'_>| -> Result<()> {
-            let (mut done, mut cut) = (false, false);
-            if reset[i] {
-                task.reset(seeds[i])?;
-            } else if let Some(a) = actions {
-                let (pairs, _) = a[2 * rows * i..2 * rows * (i + 1)].as_chunks::<2>();
-                let step = task.step_rows(pairs)?;
-                (done, cut) = (step.terminated, step.truncated);
-            }
-            for k in 0..rows {
-                r[k] = if reset[i] || actions.is_none() { 0.0 } else { task.row_terms(k).total() };
-                (term[k], trunc[k]) = (done, cut);
-                task.observe_row(k, &mut o[k * obs_len..(k + 1) * obs_len]);
-                inf[k * INFO_LEN..(k + 1) * INFO_LEN].copy_from_slice(&task.info_row(k));
-                te[k * TERMS_LEN..(k + 1) * TERMS_LEN].copy_from_slice(&task.row_terms(k).values());
-            }
-            Ok(())
+        let w = WIDTH * rows;
+        let one = |(b, (block, (((o, inf), te), ((r, term), trunc)))): BlockRows<'_>| {
+            let envs = b * WIDTH..(b * WIDTH + block.cores.len());
+            let a = actions.map(|a| &a[envs.start * a_len..envs.end * a_len]);
+            block.run(a, &reset[envs.clone()], &seeds[envs], BlockOut { obs: o, info: inf, terms: te, rewards: r, terminated: term, truncated: trunc })
         };
-        let tasks = &mut self.tasks;
+        let blocks = &mut self.blocks;
         match &self.workers {
             // One thread: on the caller's, without a hop to a pool.
-            Workers::Caller => tasks
+            Workers::Caller => blocks
                 .iter_mut()
+                .zip(obs.chunks_mut(w * obs_len).zip(info.chunks_mut(w * INFO_LEN)).zip(terms.chunks_mut(w * TERMS_LEN)).zip(rewards.chunks_mut(w).zip(terminated.chunks_mut(w)).zip(truncated.chunks_mut(w))))
                 .enumerate()
-                .zip(obs.chunks_exact_mut(rows * obs_len))
-                .zip(info.chunks_exact_mut(rows * INFO_LEN))
-                .zip(terms.chunks_exact_mut(rows * TERMS_LEN))
-                .zip(rewards.chunks_exact_mut(rows).zip(terminated.chunks_exact_mut(rows)).zip(truncated.chunks_exact_mut(rows)))
                 .try_for_each(one),
             workers => {
                 let mut work = move || {
-                    tasks
+                    // One contiguous share of the blocks per thread: the blocks cost alike, and
+                    // every further split costs a steal (cache lines moving between cores).
+                    let share = blocks.len().div_ceil(rayon::current_num_threads()).max(1);
+                    blocks
                         .par_iter_mut()
+                        .zip(obs.par_chunks_mut(w * obs_len).zip(info.par_chunks_mut(w * INFO_LEN)).zip(terms.par_chunks_mut(w * TERMS_LEN)).zip(rewards.par_chunks_mut(w).zip(terminated.par_chunks_mut(w)).zip(truncated.par_chunks_mut(w))))
                         .enumerate()
-                        .zip(obs.par_chunks_exact_mut(rows * obs_len))
-                        .zip(info.par_chunks_exact_mut(rows * INFO_LEN))
-                        .zip(terms.par_chunks_exact_mut(rows * TERMS_LEN))
-                        .zip(rewards.par_chunks_exact_mut(rows).zip(terminated.par_chunks_exact_mut(rows)).zip(truncated.par_chunks_exact_mut(rows)))
-                        .with_min_len(MIN_CHUNK)
+                        .with_min_len(share)
                         .try_for_each(one)
                 };
                 match workers {
@@ -315,6 +470,18 @@ impl Batch {
 mod tests {
     use super::*;
     use crate::leader::scenario::ScenarioName;
+
+    #[test]
+    fn blocks_step_in_lanes_when_their_rates_agree() {
+        let lanes = |b: &Batch| b.blocks.iter().map(|k| matches!(k.cars, Cars::Lanes(_))).collect::<Vec<_>>();
+        let seeds: Vec<u64> = (0..19).collect();
+        // 8 + 8 + 3: the last block is too small for lanes.
+        assert_eq!(lanes(&Batch::uniform(&Config::default(), &seeds, 1).unwrap()), [true, true, false]);
+        let mut cfgs = vec![Config::default(); 12];
+        cfgs[3].timing.control_hz = 50.0;
+        // The first block mixes rates; the second holds four envs (four padding lanes).
+        assert_eq!(lanes(&Batch::new(&cfgs, &seeds[..12], 1).unwrap()), [false, true]);
+    }
 
     #[test]
     fn shape_errors_name_the_buffer() {
@@ -335,10 +502,10 @@ mod tests {
         for _ in 0..10 {
             b.step_or_reset(&[0.1, 0.0, 0.1, 0.0], &[false; 2], &[0; 2], buf.out()).unwrap();
         }
-        let kept = b.tasks()[1].state();
+        let kept = b.state(1).unwrap();
         b.reset_where(&[true, false], &[5, 0], buf.out()).unwrap();
-        assert_eq!(b.tasks()[0].sim().time(), 0.0);
-        assert_eq!(b.tasks()[1].state(), kept);
+        assert_eq!(b.task(0).unwrap().sim().time(), 0.0);
+        assert_eq!(b.state(1).unwrap(), kept);
         assert_eq!(buf.info[INFO_LEN], 0.1, "row 1 still shows env 1 at t = 0.1 s");
     }
 
@@ -346,11 +513,11 @@ mod tests {
     fn a_bad_action_moves_no_env() {
         let cfg = Config { scenario: ScenarioName::Random, ..Default::default() };
         let mut b = Batch::uniform(&cfg, &[1, 2, 3], 0).unwrap();
-        let before: Vec<_> = b.tasks().iter().map(|t| t.state()).collect();
+        let before: Vec<_> = (0..b.len()).map(|i| b.state(i).unwrap()).collect();
         let mut buf = BatchBuffers::for_batch(&b);
         let e = b.step_or_reset(&[0.0, 0.0, 0.0, 0.0, f64::NAN, 0.0], &[false; 3], &[0; 3], buf.out()).unwrap_err();
         assert_eq!(e.to_string(), "actions[2, 0] (torque) must be finite, got NaN");
-        let after: Vec<_> = b.tasks().iter().map(|t| t.state()).collect();
+        let after: Vec<_> = (0..b.len()).map(|i| b.state(i).unwrap()).collect();
         assert_eq!(before, after);
     }
 }

@@ -4,6 +4,7 @@
 //! simulators' output); and the scenarios that start an episode with it ([`scenario`]).
 
 pub mod excitation;
+pub mod lanes;
 pub mod random;
 pub mod recorded;
 pub mod scenario;
@@ -66,6 +67,15 @@ impl LeaderModel {
     pub fn kinematics(&self, t: f64, st: &LeaderState) -> LeaderKinematics {
         match self {
             Self::Scripted(p) => p.kinematics(t, st),
+            Self::Recorded(r) => r.kinematics(t),
+        }
+    }
+
+    /// [`LeaderModel::kinematics`] given the heading `h` that [`LeaderModel::heading`] gives at
+    /// the time `t` and the state (which a scripted leader's needs).
+    pub fn kinematics_at(&self, t: f64, h: &HeadingSample) -> LeaderKinematics {
+        match self {
+            Self::Scripted(p) => p.kinematics_at(t, h),
             Self::Recorded(r) => r.kinematics(t),
         }
     }

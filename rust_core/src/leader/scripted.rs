@@ -89,6 +89,21 @@ impl SpeedProfile {
         (v0 + a * (t - t0), a)
     }
 
+    /// The linear piece in force at time `t`: `(lo, hi, ta, va, a)`, the speed being
+    /// `va + a (t - ta)` for `lo <= t < hi` (`a = 0` before the first knot and after the last,
+    /// whose bounds are infinite), as [`SpeedProfile::distance_and_speed`] evaluates it.
+    pub(crate) fn piece(&self, t: f64) -> (f64, f64, f64, f64, f64) {
+        let k = &self.knots;
+        let i = k.partition_point(|&(ti, _)| ti <= t);
+        if i == 0 {
+            (f64::NEG_INFINITY, k[0].0, 0.0, k[0].1, 0.0)
+        } else if i == k.len() {
+            (k[i - 1].0, f64::INFINITY, k[i - 1].0, k[i - 1].1, 0.0)
+        } else {
+            (k[i - 1].0, k[i].0, k[i - 1].0, k[i - 1].1, self.slopes[i - 1])
+        }
+    }
+
     /// Distance travelled from `t0` to `t1 >= t0` [m]: the exact integral of the profile.
     pub fn distance(&self, t0: f64, t1: f64) -> f64 {
         self.distance_and_speed(t0, t1).0
@@ -201,11 +216,11 @@ pub struct HeadingSample {
     /// `cos(psi_lane)`.
     pub cos_lane: f64,
     /// Number of steps begun at this distance.
-    index: usize,
+    pub(crate) index: usize,
     /// Progress `u` through the current step, and `sin, cos` of `2 pi u` (inside a step).
-    u: f64,
-    su: f64,
-    cu: f64,
+    pub(crate) u: f64,
+    pub(crate) su: f64,
+    pub(crate) cu: f64,
 }
 
 impl Default for HeadingSample {
@@ -269,6 +284,19 @@ impl HeadingProfile {
             end = st.start + st.length;
         }
         Ok(())
+    }
+
+    /// What [`HeadingProfile::at_near`] reads of the step a sample of `index` steps begun lies
+    /// in: `(start, 1 / length, delta, heading before, lane-change heading before, whether a
+    /// lane change)` of step `index - 1` (`None` before the first), and where the next begins
+    /// (infinite after the last).
+    pub(crate) fn step_of(&self, index: usize) -> (Option<(f64, f64, f64, f64, f64, bool)>, f64) {
+        let next = self.steps.get(index).map_or(f64::INFINITY, |n| n.start);
+        let current = index.checked_sub(1).map(|i| {
+            let (st, (psi0, lane0)) = (&self.steps[i], self.before[i]);
+            (st.start, self.inv_length[i], st.delta, psi0, lane0, st.kind == StepKind::LaneChange)
+        });
+        (current, next)
     }
 
     /// Heading and derivatives at travelled distance `s`.
@@ -423,8 +451,19 @@ impl LeaderPath {
     /// Everything the plant knows about the leader at time `t` in state `st`.
     #[inline]
     pub fn kinematics(&self, t: f64, st: &LeaderState) -> LeaderKinematics {
+        self.kinematics_at(t, &self.heading.at(st.s))
+    }
+
+    /// [`LeaderPath::kinematics`] at time `t` and the heading `h` of its distance then.
+    #[inline]
+    pub fn kinematics_at(&self, t: f64, h: &HeadingSample) -> LeaderKinematics {
         let (v, a) = self.speed.at(t);
-        let h = self.heading.at(st.s);
+        self.kinematics_of(v, a, h)
+    }
+
+    /// The leader's motion at speed `v`, acceleration `a` and heading `h`.
+    #[inline]
+    pub fn kinematics_of(&self, v: f64, a: f64, h: &HeadingSample) -> LeaderKinematics {
         LeaderKinematics {
             v,
             accel: a,

@@ -11,7 +11,18 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::delay::DelayLine;
 use crate::error::{Interval, Result, check};
+use crate::model::lanes::Real;
 use crate::model::vehicle::Command;
+
+/// One physics step of the lags (and the steering's rate limit) in every lane from `applied`
+/// towards `u`: `T += g (u - T)`, and the steering's change clamped to `step_max` (infinite:
+/// unlimited).
+#[inline(always)]
+pub fn lag<L: Real>(applied: &Command<L>, u: &Command<L>, gain: &Command<L>, step_max: L) -> Command<L> {
+    let torque = applied.torque + gain.torque * (u.torque - applied.torque);
+    let step = gain.steering * (u.steering - applied.steering);
+    Command { torque, steering: applied.steering + step.clamp(-step_max, step_max) }
+}
 
 /// Longest dead time or sensor delay accepted [s].
 pub const MAX_DELAY: f64 = 1.0;
@@ -79,11 +90,31 @@ impl Actuators {
     #[inline]
     pub fn update(&mut self, cmd: Command) -> Command {
         let u = self.dead_time.push(cmd);
-        let a = &mut self.applied;
-        a.torque += self.gain.0 * (u.torque - a.torque);
-        let step = self.gain.1 * (u.steering - a.steering);
-        a.steering += self.steering_step_max.map_or(step, |m| step.clamp(-m, m));
-        *a
+        let gain = Command { torque: self.gain.0, steering: self.gain.1 };
+        self.applied = lag(&self.applied, &u, &gain, self.steering_step_max.unwrap_or(f64::INFINITY));
+        self.applied
+    }
+
+    /// `1 - exp(-dt / tau)` of the torque and the steering lags.
+    pub fn gain(&self) -> (f64, f64) {
+        self.gain
+    }
+
+    /// Largest steering change per physics step [rad], if limited.
+    pub fn steering_step_max(&self) -> Option<f64> {
+        self.steering_step_max
+    }
+
+    /// Whether the commands pass a dead time.
+    pub fn has_dead_time(&self) -> bool {
+        self.dead_time.len() > 0
+    }
+
+    /// One physics step of the dead time alone: `cmd` enters it, the command that leaves it is
+    /// returned (the lags run elsewhere, see [`Actuators::update`]).
+    #[inline]
+    pub fn delay(&mut self, cmd: Command) -> Command {
+        self.dead_time.push(cmd)
     }
 
     /// Checks a restored state.

@@ -7,6 +7,7 @@
 pub mod actuator;
 pub mod delay;
 pub mod integrate;
+pub mod lanes;
 pub mod pose;
 pub mod relative;
 pub mod tire;

@@ -1,22 +1,22 @@
 //! Planar poses and the angle helpers both cars' models use (below [`crate::model::vehicle`] and
 //! [`crate::model::relative`], which share them).
 
+use crate::model::lanes::Real;
+
 /// Wraps an angle to (-pi, pi].
-#[inline]
-pub fn wrap_angle(a: f64) -> f64 {
+#[inline(always)]
+pub fn wrap_angle<L: Real>(a: L) -> L {
     use std::f64::consts::{PI, TAU};
-    if a > -PI && a <= PI { a } else { a - TAU * ((a + PI) / TAU).ceil() + TAU }
+    let inside = a.gt(L::splat(-PI)) & a.le(L::splat(PI));
+    L::select(inside, a, a - L::splat(TAU) * ((a + L::splat(PI)) / L::splat(TAU)).ceil() + L::splat(TAU))
 }
 
 /// `sin` and `cos` of `psi` from those of a nearby `psi0` (`|psi - psi0| < 0.02`), to machine
 /// precision by Taylor series of the difference; farther away, directly. RK4's stages move
 /// the heading by `r dt` only, so this saves most trigonometry in the hot loop.
 #[inline(always)]
-pub fn sin_cos_near(psi: f64, psi0: f64, (s0, c0): (f64, f64)) -> (f64, f64) {
+pub fn sin_cos_near<L: Real>(psi: L, psi0: L, (s0, c0): (L, L)) -> (L, L) {
     let d = psi - psi0;
-    if d.abs() >= 0.02 {
-        return psi.sin_cos();
-    }
     // Horner with multiplications only (divisions would dominate the hot loop).
     const S3: f64 = -1.0 / 6.0;
     const S5: f64 = 1.0 / 120.0;
@@ -25,25 +25,33 @@ pub fn sin_cos_near(psi: f64, psi0: f64, (s0, c0): (f64, f64)) -> (f64, f64) {
     const C4: f64 = 1.0 / 24.0;
     const C6: f64 = -1.0 / 720.0;
     const C8: f64 = 1.0 / 40320.0;
+    let k = |c: f64| L::splat(c);
     let d2 = d * d;
-    let sd = d + d * d2 * (S3 + d2 * (S5 + d2 * S7));
-    let cd = 1.0 + d2 * (C2 + d2 * (C4 + d2 * (C6 + d2 * C8)));
-    (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
+    let sd = d + d * d2 * (k(S3) + d2 * (k(S5) + d2 * k(S7)));
+    let cd = k(1.0) + d2 * (k(C2) + d2 * (k(C4) + d2 * (k(C6) + d2 * k(C8))));
+    let near = (s0 * cd + c0 * sd, c0 * cd - s0 * sd);
+    let far = d.abs().ge(k(0.02));
+    if L::any(far) {
+        let exact = psi.sin_cos();
+        (L::select(far, exact.0, near.0), L::select(far, exact.1, near.1))
+    } else {
+        near
+    }
 }
 
 /// A planar pose with its heading's sine and cosine.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose {
+pub struct Pose<L = f64> {
     /// `X` [m].
-    pub x: f64,
+    pub x: L,
     /// `Y` [m].
-    pub y: f64,
+    pub y: L,
     /// Heading [rad].
-    pub psi: f64,
+    pub psi: L,
     /// `sin(psi)`.
-    pub sin: f64,
+    pub sin: L,
     /// `cos(psi)`.
-    pub cos: f64,
+    pub cos: L,
 }
 
 impl Pose {

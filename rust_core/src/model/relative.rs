@@ -4,18 +4,19 @@
 //! leader's rear-axle point Q in the leader's body frame, so `dxr < 0` while following;
 //! `psi_r = psi_l - psi_s`. The leader is kinematic, so `vyl = vyl' = 0` throughout.
 
+use crate::model::lanes::Real;
 use crate::model::pose::{Pose, wrap_angle};
 use crate::model::vehicle::{Canonical, VehicleParams};
 
 /// Relative position and heading of the pair.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Relative {
+pub struct Relative<L = f64> {
     /// Longitudinal offset of S from Q in the leader frame, `dxr` [m] (negative: behind).
-    pub dxr: f64,
+    pub dxr: L,
     /// Lateral offset of S from Q in the leader frame, `dyr` [m] (positive: to the left).
-    pub dyr: f64,
+    pub dyr: L,
     /// Relative heading `psi_r = psi_l - psi_s` [rad], wrapped to (-pi, pi].
-    pub psi_r: f64,
+    pub psi_r: L,
 }
 
 /// First time derivatives of [`Relative`].
@@ -39,7 +40,7 @@ pub fn geometry(f: &Pose, l: &Pose, p: &VehicleParams) -> Relative {
 /// The relative state of a follower (CG pose `f`, front axle `lf` ahead) behind a leader (CG
 /// pose `l`, rear axle `lr` behind), cars of different geometries.
 #[inline]
-pub fn geometry_between(f: &Pose, lf: f64, l: &Pose, lr: f64) -> Relative {
+pub fn geometry_between<L: Real>(f: &Pose<L>, lf: L, l: &Pose<L>, lr: L) -> Relative<L> {
     let dx = (f.x + lf * f.cos) - (l.x - lr * l.cos);
     let dy = (f.y + lf * f.sin) - (l.y - lr * l.sin);
     Relative { dxr: l.cos * dx + l.sin * dy, dyr: -l.sin * dx + l.cos * dy, psi_r: wrap_angle(l.psi - f.psi) }

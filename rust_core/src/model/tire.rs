@@ -27,6 +27,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::model::lanes::{self, Real};
+
 /// Which lateral tire model the plant uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -75,48 +77,44 @@ impl Default for Adhesion {
 
 /// Fiala's brush model: lateral force of an axle of cornering stiffness `c` [N/rad] at slip
 /// `a` under load `fz` [N] on friction `mu`.
-#[inline]
-pub fn fiala(a: f64, c: f64, fz: f64, mu: f64) -> f64 {
+#[inline(always)]
+pub fn fiala<L: Real>(a: L, c: L, fz: L, mu: L) -> L {
+    let zero = L::splat(0.0);
     let limit = mu * fz;
-    if limit <= 0.0 {
-        return 0.0;
-    }
-    let slide = 3.0 * limit / c;
-    if a.abs() >= slide {
-        return limit.copysign(a);
-    }
-    let k = c / (3.0 * limit);
-    c * a * (1.0 - k * a.abs() + k * k * a * a / 3.0)
+    let slide = L::splat(3.0) * limit / c;
+    let k = c / (L::splat(3.0) * limit);
+    let brush = c * a * (L::splat(1.0) - k * a.abs() + k * k * a * a / L::splat(3.0));
+    let force = L::select(a.abs().ge(slide), limit.copysign(a), brush);
+    L::select(limit.le(zero), zero, force)
 }
 
 /// The simplified Magic Formula: lateral force at slip `a` under load `fz` [N], its stiffness
-/// at zero slip fixed to `c` [N/rad].
-#[inline]
-pub fn pacejka(a: f64, c: f64, fz: f64, adhesion: &Adhesion) -> f64 {
-    let d = adhesion.mu * fz;
-    if d <= 0.0 {
-        return 0.0;
-    }
-    let (cs, e) = (adhesion.shape_c, adhesion.shape_e);
+/// at zero slip fixed to `c` [N/rad], on a road of adhesion `(mu, C, E)`. Its arctangents and
+/// sine are lane polynomials ([`crate::model::lanes::atan`], [`crate::model::lanes::sin`]).
+#[inline(always)]
+pub fn pacejka<L: Real>(a: L, c: L, fz: L, (mu, cs, e): (L, L, L)) -> L {
+    let zero = L::splat(0.0);
+    let d = mu * fz;
     let ba = c / (cs * d) * a;
-    d * (cs * (ba - e * (ba - ba.atan())).atan()).sin()
+    let force = d * lanes::sin(cs * lanes::atan(ba - e * (ba - lanes::atan(ba))));
+    L::select(d.le(zero), zero, force)
 }
 
-/// Pure-slip lateral force of one axle under `model`.
-#[inline]
-pub fn lateral_force(model: TireModel, a: f64, c: f64, fz: f64, adhesion: &Adhesion) -> f64 {
+/// Pure-slip lateral force of one axle under `model`, on a road of adhesion `(mu, C, E)`.
+#[inline(always)]
+pub fn lateral_force<L: Real>(model: TireModel, a: L, c: L, fz: L, adhesion: (L, L, L)) -> L {
     match model {
         TireModel::Linear => c * a,
-        TireModel::Fiala => fiala(a, c, fz, adhesion.mu),
+        TireModel::Fiala => fiala(a, c, fz, adhesion.0),
         TireModel::Pacejka => pacejka(a, c, fz, adhesion),
     }
 }
 
 /// The friction ellipse: the fraction `sqrt(1 - u^2)` of its lateral force an axle keeps while
 /// using the fraction `u` (in [-1, 1]) of its friction longitudinally.
-#[inline]
-pub fn ellipse_derate(u: f64) -> f64 {
-    (1.0 - u * u).max(0.0).sqrt()
+#[inline(always)]
+pub fn ellipse_derate<L: Real>(u: L) -> L {
+    (L::splat(1.0) - u * u).max(L::splat(0.0)).sqrt()
 }
 
 #[cfg(test)]
@@ -139,7 +137,7 @@ mod tests {
         for adh in SURFACES {
             for model in [TireModel::Fiala, TireModel::Pacejka] {
                 let a = 1e-6;
-                let slope = lateral_force(model, a, C, FZ, &adh) / a;
+                let slope = lateral_force(model, a, C, FZ, (adh.mu, adh.shape_c, adh.shape_e)) / a;
                 assert!((slope / C - 1.0).abs() < 1e-4, "{model:?} on {adh:?}: {slope}");
             }
         }
@@ -150,12 +148,12 @@ mod tests {
         for adh in SURFACES {
             let limit = adh.mu * FZ;
             let peak_fiala = (0..2000).map(|k| fiala(k as f64 * 1e-3, C, FZ, adh.mu)).fold(0.0, f64::max);
-            let peak_mf = (0..2000).map(|k| pacejka(k as f64 * 1e-3, C, FZ, &adh)).fold(0.0, f64::max);
+            let peak_mf = (0..2000).map(|k| pacejka(k as f64 * 1e-3, C, FZ, (adh.mu, adh.shape_c, adh.shape_e))).fold(0.0, f64::max);
             assert!((peak_fiala / limit - 1.0).abs() < 1e-12, "{adh:?}: {peak_fiala} vs {limit}");
             assert!((peak_mf / limit - 1.0).abs() < 1e-3, "{adh:?}: {peak_mf} vs {limit}");
             for a in [0.01, 0.1, 0.5] {
                 assert_eq!(fiala(-a, C, FZ, adh.mu), -fiala(a, C, FZ, adh.mu));
-                assert_eq!(pacejka(-a, C, FZ, &adh), -pacejka(a, C, FZ, &adh));
+                assert_eq!(pacejka(-a, C, FZ, (adh.mu, adh.shape_c, adh.shape_e)), -pacejka(a, C, FZ, (adh.mu, adh.shape_c, adh.shape_e)));
             }
         }
     }
@@ -170,7 +168,7 @@ mod tests {
     #[test]
     fn no_load_no_force() {
         assert_eq!(fiala(0.1, C, 0.0, 1.0), 0.0);
-        assert_eq!(pacejka(0.0, C, 0.0, &Adhesion::default()), 0.0);
+        assert_eq!(pacejka(0.0, C, 0.0, (1.0, 1.9, 0.97)), 0.0);
         assert_eq!(ellipse_derate(1.0), 0.0);
         assert_eq!(ellipse_derate(0.0), 1.0);
         assert!((ellipse_derate(0.6) - 0.8).abs() < 1e-15);

@@ -7,6 +7,9 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, inconsistent};
+use crate::model::integrate::{Field, Integrable, rk4};
+use crate::model::lanes::Real;
+use crate::model::pose::sin_cos_near;
 use crate::model::tire::{Adhesion, TireModel, ellipse_derate, lateral_force};
 
 /// Standard gravity [m/s^2], for the tires' normal loads.
@@ -148,28 +151,28 @@ impl VehicleParams {
 
 /// Actuator command: composite drive/brake torque `Tc` and front steering angle `delta_f`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Command {
+pub struct Command<L = f64> {
     /// Composite torque `Tc` [N m]; negative brakes.
-    pub torque: f64,
+    pub torque: L,
     /// Front steering angle `delta_f` [rad]; positive steers left.
-    pub steering: f64,
+    pub steering: L,
 }
 
 /// State of the follower in the global frame and its body frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct VehicleState {
+pub struct VehicleState<L = f64> {
     /// CG position along the road at the start, `X` [m].
-    pub x: f64,
+    pub x: L,
     /// CG position to the left, `Y` [m].
-    pub y: f64,
+    pub y: L,
     /// Yaw angle `psi` [rad], counter-clockwise.
-    pub psi: f64,
+    pub psi: L,
     /// Longitudinal speed `vx` [m/s] (never negative: no reversing).
-    pub vx: f64,
+    pub vx: L,
     /// Lateral speed `vy` [m/s].
-    pub vy: f64,
+    pub vy: L,
     /// Yaw rate `r = psi'` [rad/s].
-    pub r: f64,
+    pub r: L,
 }
 
 impl VehicleState {
@@ -196,67 +199,336 @@ impl VehicleState {
     pub fn is_finite(&self) -> bool {
         self.to_vector().iter().all(|v| v.is_finite())
     }
+
+    /// This state in every lane.
+    pub fn splat<L: Real>(&self) -> VehicleState<L> {
+        VehicleState { x: L::splat(self.x), y: L::splat(self.y), psi: L::splat(self.psi), vx: L::splat(self.vx), vy: L::splat(self.vy), r: L::splat(self.r) }
+    }
+}
+
+impl<L: Real> VehicleState<L> {
+    /// Lane `i`.
+    #[inline(always)]
+    pub fn lane(&self, i: usize) -> VehicleState {
+        VehicleState { x: self.x.lane(i), y: self.y.lane(i), psi: self.psi.lane(i), vx: self.vx.lane(i), vy: self.vy.lane(i), r: self.r.lane(i) }
+    }
+
+    /// Sets lane `i`.
+    #[inline(always)]
+    pub fn set_lane(&mut self, i: usize, s: &VehicleState) {
+        self.x.set_lane(i, s.x);
+        self.y.set_lane(i, s.y);
+        self.psi.set_lane(i, s.psi);
+        self.vx.set_lane(i, s.vx);
+        self.vy.set_lane(i, s.vy);
+        self.r.set_lane(i, s.r);
+    }
+}
+
+impl<L: Real> Integrable<L> for VehicleState<L> {
+    #[inline(always)]
+    fn add_scaled(&self, k: &Self, h: L) -> Self {
+        Self { x: self.x + k.x * h, y: self.y + k.y * h, psi: self.psi + k.psi * h, vx: self.vx + k.vx * h, vy: self.vy + k.vy * h, r: self.r + k.r * h }
+    }
+    #[inline(always)]
+    fn rk4_sum(&self, k1: &Self, k2: &Self, k3: &Self, k4: &Self, w: L) -> Self {
+        let two = L::splat(2.0);
+        let f = |x: L, a: L, b: L, c: L, d: L| x + (a + (b + c) * two + d) * w;
+        Self {
+            x: f(self.x, k1.x, k2.x, k3.x, k4.x),
+            y: f(self.y, k1.y, k2.y, k3.y, k4.y),
+            psi: f(self.psi, k1.psi, k2.psi, k3.psi, k4.psi),
+            vx: f(self.vx, k1.vx, k2.vx, k3.vx, k4.vx),
+            vy: f(self.vy, k1.vy, k2.vy, k3.vy, k4.vy),
+            r: f(self.r, k1.r, k2.r, k3.r, k4.r),
+        }
+    }
+}
+
+impl<L: Real> Command<L> {
+    /// Lane `i`.
+    #[inline(always)]
+    pub fn lane(&self, i: usize) -> Command {
+        Command { torque: self.torque.lane(i), steering: self.steering.lane(i) }
+    }
+
+    /// Sets lane `i`.
+    #[inline(always)]
+    pub fn set_lane(&mut self, i: usize, c: &Command) {
+        self.torque.set_lane(i, c.torque);
+        self.steering.set_lane(i, c.steering);
+    }
 }
 
 /// The canonical form of eq. (1)-(4) at one state.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Canonical {
+pub struct Canonical<L = f64> {
     /// Drift of `vx'` [m/s^2].
-    pub f0: f64,
+    pub f0: L,
     /// Torque gain of `vx'`, `1/Ieff` [1/(kg m)].
-    pub g0: f64,
+    pub g0: L,
     /// Drift of `vy'` [m/s^2].
-    pub f1: f64,
+    pub f1: L,
     /// Steering gain of `vy'` [m/s^2/rad].
-    pub g1: f64,
+    pub g1: L,
     /// Drift of `r'` [rad/s^2].
-    pub f2: f64,
+    pub f2: L,
     /// Steering gain of `r'` [1/s^2].
-    pub g2: f64,
+    pub g2: L,
 }
 
 impl Canonical {
-    /// Eq. (4) at body speeds `(vx, vy, r)`; see [`VehicleModel::canonical`].
+    /// Eq. (4) at body speeds `(vx, vy, r)`; see [`Plant::canonical`].
     #[inline]
     pub fn at(vx: f64, vy: f64, r: f64, p: &VehicleParams) -> Self {
         VehicleModel::new(p).canonical(vx, vy, r)
     }
+}
 
+impl<L: Real> Canonical<L> {
     /// Longitudinal acceleration `vx'` under torque `tc`, with the standstill rule: rolling
     /// resistance and brakes hold a stopped car but never push it backwards.
-    #[inline]
-    pub fn vx_dot(&self, vx: f64, tc: f64) -> f64 {
+    #[inline(always)]
+    pub fn vx_dot(&self, vx: L, tc: L) -> L {
         let a = self.f0 + self.g0 * tc;
-        if vx <= 0.0 && a < 0.0 { 0.0 } else { a }
+        standstill(vx, a)
     }
 }
 
-/// [`VehicleParams`] with the ratios the model needs precomputed, for the hot loop, on a road
-/// of given [`Adhesion`] (which only the friction tires feel).
+/// `a`, except 0 for a stopped car (`vx <= 0`) that `a` would push backwards.
+#[inline(always)]
+fn standstill<L: Real>(vx: L, a: L) -> L {
+    let zero = L::splat(0.0);
+    L::select(vx.le(zero) & a.lt(zero), zero, a)
+}
+
+/// Which tires the lanes of a [`Plant`] have: all one model (the usual case: a batch of envs of
+/// one configuration), or a mix (each lane's forces are then its own model's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Tires<L: Real> {
+    /// Every lane the same model.
+    All(TireModel),
+    /// Lanes of different models: which are linear and which Fiala's (the others Pacejka's).
+    Mixed {
+        /// The linear lanes.
+        linear: L::Mask,
+        /// Fiala's lanes.
+        fiala: L::Mask,
+    },
+}
+
+/// [`VehicleParams`] with the ratios the model needs precomputed, on a road of given adhesion,
+/// in the number type of the physics: one car, or one per lane of a group of envs
+/// ([`crate::model::lanes`]). Eq. (1)-(4), the friction tires and RK4 on it are written once,
+/// here.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plant<L: Real = f64> {
+    /// The tire models.
+    pub tires: Tires<L>,
+    low_speed: L,
+    inv_low_speed: L,
+    lf: L,
+    lr: L,
+    drag_long: L,
+    drag_lat: L,
+    yaw_inertia: L,
+    inv_mass: L,
+    cf2: L,
+    cr2: L,
+    trr_ieff: L,
+    g0: L,
+    g1: L,
+    g2: L,
+    lf_iz: L,
+    lr_iz: L,
+    /// `m / Ieff`: the tire force the composite torque asks for per N m.
+    m_ieff: L,
+    /// `mu m g`: the most longitudinal force the four tires can give.
+    fx_max: L,
+    /// Static axle loads `m g lr / L`, `m g lf / L` [N].
+    fz_front: L,
+    fz_rear: L,
+    /// `h / L`: load transferred per newton of longitudinal force.
+    transfer: L,
+    /// The road's adhesion.
+    mu: L,
+    shape_c: L,
+    shape_e: L,
+}
+
+impl<L: Real> Plant<L> {
+    /// Lane `i` is `models[i]`'s plant (`models` has one car per lane).
+    pub fn gather(models: &[&VehicleModel]) -> Self {
+        let f = |g: fn(&Plant) -> f64| L::from_fn(|i| g(&models[i].plant));
+        let tire = |i: usize| models[i].params.tire_model;
+        let first = tire(0);
+        let tires = if (0..L::LANES).all(|i| tire(i) == first) {
+            Tires::All(first)
+        } else {
+            Tires::Mixed { linear: L::mask_from_fn(|i| tire(i) == TireModel::Linear), fiala: L::mask_from_fn(|i| tire(i) == TireModel::Fiala) }
+        };
+        Self {
+            tires,
+            low_speed: f(|p| p.low_speed),
+            inv_low_speed: f(|p| p.inv_low_speed),
+            lf: f(|p| p.lf),
+            lr: f(|p| p.lr),
+            drag_long: f(|p| p.drag_long),
+            drag_lat: f(|p| p.drag_lat),
+            yaw_inertia: f(|p| p.yaw_inertia),
+            inv_mass: f(|p| p.inv_mass),
+            cf2: f(|p| p.cf2),
+            cr2: f(|p| p.cr2),
+            trr_ieff: f(|p| p.trr_ieff),
+            g0: f(|p| p.g0),
+            g1: f(|p| p.g1),
+            g2: f(|p| p.g2),
+            lf_iz: f(|p| p.lf_iz),
+            lr_iz: f(|p| p.lr_iz),
+            m_ieff: f(|p| p.m_ieff),
+            fx_max: f(|p| p.fx_max),
+            fz_front: f(|p| p.fz_front),
+            fz_rear: f(|p| p.fz_rear),
+            transfer: f(|p| p.transfer),
+            mu: f(|p| p.mu),
+            shape_c: f(|p| p.shape_c),
+            shape_e: f(|p| p.shape_e),
+        }
+    }
+
+    /// Eq. (4) at body speeds `(vx, vy, r)`, with the low-speed regularization of MODEL.md:
+    /// slip denominators floored at `low_speed`, steering authority `rho = min(1, vx/low_speed)`.
+    /// Above `low_speed` this is exactly the paper's linear-tire model (with `g2 = 2 cf lf / Iz`,
+    /// not the printed `lr`). It is what model-based controllers believe, whatever the plant's
+    /// tires.
+    #[inline(always)]
+    pub fn canonical(&self, vx: L, vy: L, r: L) -> Canonical<L> {
+        let inv_vxe = L::splat(1.0) / vx.max(self.low_speed);
+        let rho = (vx * self.inv_low_speed).clamp(L::splat(0.0), L::splat(1.0));
+        let front = self.cf2 * (vy + self.lf * r) * inv_vxe; // front axle force without steering, negated
+        let rear = self.cr2 * (vy - self.lr * r) * inv_vxe; // rear axle force, negated
+        Canonical {
+            f0: -self.trr_ieff - self.drag_long * vx * vx.abs() * self.inv_mass + vy * r,
+            g0: self.g0,
+            f1: -(front + rear + self.drag_lat * vy * vy.abs()) * self.inv_mass - vx * r,
+            g1: rho * self.g1,
+            f2: -self.lf_iz * front + self.lr_iz * rear,
+            g2: rho * self.g2,
+        }
+    }
+
+    /// The time derivative of state `s` under `cmd`, given `(sin psi, cos psi)`: eq. (1)-(3) (or
+    /// the friction tires' forces) plus the global-frame kinematics `X' = vx cos psi - vy sin
+    /// psi`, `Y' = vx sin psi + vy cos psi`.
+    #[inline(always)]
+    pub fn derivative(&self, s: &VehicleState<L>, trig: (L, L), cmd: &Command<L>) -> VehicleState<L> {
+        match self.tires {
+            Tires::All(TireModel::Linear) => self.derivative_linear(s, trig, cmd),
+            Tires::All(model) => self.derivative_friction(model, s, trig, cmd),
+            Tires::Mixed { linear, fiala } => {
+                let (lin, fia, mf) = (self.derivative_linear(s, trig, cmd), self.derivative_friction(TireModel::Fiala, s, trig, cmd), self.derivative_friction(TireModel::Pacejka, s, trig, cmd));
+                let pick = |a: fn(&VehicleState<L>) -> L| L::select(linear, a(&lin), L::select(fiala, a(&fia), a(&mf)));
+                VehicleState { x: pick(|v| v.x), y: pick(|v| v.y), psi: pick(|v| v.psi), vx: pick(|v| v.vx), vy: pick(|v| v.vy), r: pick(|v| v.r) }
+            }
+        }
+    }
+
+    /// The paper's linear tires, in the canonical form.
+    #[inline(always)]
+    fn derivative_linear(&self, s: &VehicleState<L>, (sin, cos): (L, L), cmd: &Command<L>) -> VehicleState<L> {
+        let c = self.canonical(s.vx, s.vy, s.r);
+        VehicleState {
+            x: s.vx * cos - s.vy * sin,
+            y: s.vx * sin + s.vy * cos,
+            psi: s.r,
+            vx: c.vx_dot(s.vx, cmd.torque),     // eq. (1)
+            vy: c.f1 + c.g1 * cmd.steering,     // eq. (2)
+            r: c.f2 + c.g2 * cmd.steering,      // eq. (3)
+        }
+    }
+
+    /// The tire forces of friction tires ([`crate::model::tire`]) in state `s` under `cmd`: the
+    /// tire force the torque asks for, `m Tc / Ieff`, is limited to `mu m g` and split between
+    /// the axles in proportion to their loads (an ideal brake balance and all-wheel drive), the
+    /// loads shift by `Fx h / L`, and each axle's lateral force is derated by the friction
+    /// ellipse. Slip angles and the low-speed fade are the linear model's.
+    #[inline(always)]
+    pub fn tire_forces(&self, model: TireModel, s: &VehicleState<L>, cmd: &Command<L>) -> TireForces<L> {
+        let inv_vxe = L::splat(1.0) / s.vx.max(self.low_speed);
+        let rho = (s.vx * self.inv_low_speed).clamp(L::splat(0.0), L::splat(1.0));
+        let alpha_f = rho * cmd.steering - (s.vy + self.lf * s.r) * inv_vxe;
+        let alpha_r = -(s.vy - self.lr * s.r) * inv_vxe;
+        let fx = (self.m_ieff * cmd.torque).clamp(-self.fx_max, self.fx_max);
+        let shift = fx * self.transfer;
+        let zero = L::splat(0.0);
+        let fz = ((self.fz_front - shift).max(zero), (self.fz_rear + shift).max(zero));
+        let usage = fx / self.fx_max;
+        let derate = ellipse_derate(usage);
+        let weight = fz.0 + fz.1;
+        let adhesion = (self.mu, self.shape_c, self.shape_e);
+        TireForces {
+            fx: (fx * fz.0 / weight, fx * fz.1 / weight),
+            fy: (derate * lateral_force(model, alpha_f, self.cf2, fz.0, adhesion), derate * lateral_force(model, alpha_r, self.cr2, fz.1, adhesion)),
+            fz,
+        }
+    }
+
+    /// The plant with friction tires: [`Plant::tire_forces`], with rolling resistance, drag and
+    /// the standstill rule of the linear model.
+    #[inline(always)]
+    fn derivative_friction(&self, model: TireModel, s: &VehicleState<L>, (sin, cos): (L, L), cmd: &Command<L>) -> VehicleState<L> {
+        let f = self.tire_forces(model, s, cmd);
+        let ax = (f.fx.0 + f.fx.1) * self.inv_mass - self.trr_ieff - self.drag_long * s.vx * s.vx.abs() * self.inv_mass + s.vy * s.r;
+        VehicleState {
+            x: s.vx * cos - s.vy * sin,
+            y: s.vx * sin + s.vy * cos,
+            psi: s.r,
+            vx: standstill(s.vx, ax),
+            vy: (f.fy.0 + f.fy.1 - self.drag_lat * s.vy * s.vy.abs()) * self.inv_mass - s.vx * s.r,
+            r: (self.lf * f.fy.0 - self.lr * f.fy.1) / self.yaw_inertia,
+        }
+    }
+
+    /// One RK4 step of `dt` from `s` under `cmd` held over it, given `trig = (sin, cos)` of
+    /// `s.psi` (exact): the stages' trigonometry from it by [`sin_cos_near`]. Returns the new
+    /// state, never reversing (a car braking to a stop stays stopped, MODEL.md "Low speed"),
+    /// and the trigonometry of its heading from `trig` likewise.
+    #[inline(always)]
+    pub fn step(&self, s: &VehicleState<L>, trig: (L, L), cmd: &Command<L>, dt: f64) -> (VehicleState<L>, (L, L)) {
+        let psi0 = s.psi;
+        let mut next = rk4(&Stage { plant: self, psi0, trig, cmd }, 0.0, s, dt);
+        next.vx = next.vx.max(L::splat(0.0));
+        let trig1 = sin_cos_near(next.psi, psi0, trig);
+        (next, trig1)
+    }
+}
+
+/// The plant's right-hand side over one RK4 step: `cmd` held, the stages' trigonometry near
+/// the step start's exact `trig` of `psi0`.
+struct Stage<'a, L: Real> {
+    plant: &'a Plant<L>,
+    psi0: L,
+    trig: (L, L),
+    cmd: &'a Command<L>,
+}
+
+impl<L: Real> Field<VehicleState<L>> for Stage<'_, L> {
+    #[inline(always)]
+    fn at(&self, _t: f64, x: &VehicleState<L>) -> VehicleState<L> {
+        self.plant.derivative(x, sin_cos_near(x.psi, self.psi0, self.trig), self.cmd)
+    }
+}
+
+/// [`VehicleParams`] with the ratios the model needs precomputed, for one car on a road of
+/// given [`Adhesion`] (which only the friction tires feel): its [`Plant`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleModel {
     /// The parameters.
     pub params: VehicleParams,
     /// The road's adhesion.
     pub adhesion: Adhesion,
-    inv_mass: f64,
-    inv_low_speed: f64,
-    cf2: f64,
-    cr2: f64,
-    trr_ieff: f64,
-    g0: f64,
-    g1: f64,
-    g2: f64,
-    lf_iz: f64,
-    lr_iz: f64,
-    /// `m / Ieff`: the tire force the composite torque asks for per N m.
-    m_ieff: f64,
-    /// `mu m g`: the most longitudinal force the four tires can give.
-    fx_max: f64,
-    /// Static axle loads `m g lr / L`, `m g lf / L` [N].
-    fz_static: (f64, f64),
-    /// `h / L`: load transferred per newton of longitudinal force.
-    transfer: f64,
+    /// The precomputed plant.
+    pub plant: Plant,
 }
 
 impl VehicleModel {
@@ -270,11 +542,16 @@ impl VehicleModel {
         let (cf2, cr2) = (2.0 * p.cornering_front, 2.0 * p.cornering_rear);
         let weight = p.mass * GRAVITY;
         let l = p.wheelbase();
-        Self {
-            params: *p,
-            adhesion,
-            inv_mass: 1.0 / p.mass,
+        let plant = Plant {
+            tires: Tires::All(p.tire_model),
+            low_speed: p.low_speed,
             inv_low_speed: 1.0 / p.low_speed,
+            lf: p.lf,
+            lr: p.lr,
+            drag_long: p.drag_long,
+            drag_lat: p.drag_lat,
+            yaw_inertia: p.yaw_inertia,
+            inv_mass: 1.0 / p.mass,
             cf2,
             cr2,
             trr_ieff: p.rolling_resistance / p.effective_inertia,
@@ -285,111 +562,44 @@ impl VehicleModel {
             lr_iz: p.lr / p.yaw_inertia,
             m_ieff: p.mass / p.effective_inertia,
             fx_max: adhesion.mu * weight,
-            fz_static: (weight * p.lr / l, weight * p.lf / l),
+            fz_front: weight * p.lr / l,
+            fz_rear: weight * p.lf / l,
             transfer: p.cg_height / l,
-        }
+            mu: adhesion.mu,
+            shape_c: adhesion.shape_c,
+            shape_e: adhesion.shape_e,
+        };
+        Self { params: *p, adhesion, plant }
     }
 
-    /// Eq. (4) at body speeds `(vx, vy, r)`, with the low-speed regularization of MODEL.md:
-    /// slip denominators floored at `low_speed`, steering authority `rho = min(1, vx/low_speed)`.
-    /// Above `low_speed` this is exactly the paper's linear-tire model (with `g2 = 2 cf lf / Iz`,
-    /// not the printed `lr`). It is what model-based controllers believe, whatever the plant's
-    /// tires.
+    /// Eq. (4) at body speeds `(vx, vy, r)` ([`Plant::canonical`]).
     #[inline(always)]
     pub fn canonical(&self, vx: f64, vy: f64, r: f64) -> Canonical {
-        let p = &self.params;
-        let inv_vxe = 1.0 / vx.max(p.low_speed);
-        let rho = (vx * self.inv_low_speed).clamp(0.0, 1.0);
-        let front = self.cf2 * (vy + p.lf * r) * inv_vxe; // front axle force without steering, negated
-        let rear = self.cr2 * (vy - p.lr * r) * inv_vxe; // rear axle force, negated
-        Canonical {
-            f0: -self.trr_ieff - p.drag_long * vx * vx.abs() * self.inv_mass + vy * r,
-            g0: self.g0,
-            f1: -(front + rear + p.drag_lat * vy * vy.abs()) * self.inv_mass - vx * r,
-            g1: rho * self.g1,
-            f2: -self.lf_iz * front + self.lr_iz * rear,
-            g2: rho * self.g2,
-        }
+        self.plant.canonical(vx, vy, r)
     }
 
-    /// [`derivative`] with the model's precomputed ratios, given `(sin psi, cos psi)`.
+    /// The time derivative of `s` under `cmd`, given `(sin psi, cos psi)` ([`Plant::derivative`]).
     #[inline(always)]
     pub fn derivative(&self, s: &VehicleState, trig: (f64, f64), cmd: &Command) -> VehicleState {
-        match self.params.tire_model {
-            TireModel::Linear => self.derivative_linear(s, trig, cmd),
-            model => self.derivative_friction(model, s, trig, cmd),
-        }
+        self.plant.derivative(s, trig, cmd)
     }
 
-    /// The paper's linear tires, in the canonical form.
-    #[inline(always)]
-    fn derivative_linear(&self, s: &VehicleState, (sin, cos): (f64, f64), cmd: &Command) -> VehicleState {
-        let c = self.canonical(s.vx, s.vy, s.r);
-        VehicleState {
-            x: s.vx * cos - s.vy * sin,
-            y: s.vx * sin + s.vy * cos,
-            psi: s.r,
-            vx: c.vx_dot(s.vx, cmd.torque), // eq. (1)
-            vy: c.f1 + c.g1 * cmd.steering, // eq. (2)
-            r: c.f2 + c.g2 * cmd.steering,  // eq. (3)
-        }
-    }
-
-    /// The tire forces of friction tires ([`crate::model::tire`]) in state `s` under `cmd`: the tire
-    /// force the torque asks for, `m Tc / Ieff`, is limited to `mu m g` and split between the
-    /// axles in proportion to their loads (an ideal brake balance and all-wheel drive), the
-    /// loads shift by `Fx h / L`, and each axle's lateral force is derated by the friction
-    /// ellipse. Slip angles and the low-speed fade are the linear model's.
+    /// The tire forces of friction tires ([`Plant::tire_forces`]).
     #[inline(always)]
     pub fn tire_forces(&self, model: TireModel, s: &VehicleState, cmd: &Command) -> TireForces {
-        let p = &self.params;
-        let inv_vxe = 1.0 / s.vx.max(p.low_speed);
-        let rho = (s.vx * self.inv_low_speed).clamp(0.0, 1.0);
-        let alpha_f = rho * cmd.steering - (s.vy + p.lf * s.r) * inv_vxe;
-        let alpha_r = -(s.vy - p.lr * s.r) * inv_vxe;
-        let fx = (self.m_ieff * cmd.torque).clamp(-self.fx_max, self.fx_max);
-        let shift = fx * self.transfer;
-        let fz = ((self.fz_static.0 - shift).max(0.0), (self.fz_static.1 + shift).max(0.0));
-        let usage = fx / self.fx_max;
-        let derate = ellipse_derate(usage);
-        let weight = fz.0 + fz.1;
-        TireForces {
-            fx: (fx * fz.0 / weight, fx * fz.1 / weight),
-            fy: (
-                derate * lateral_force(model, alpha_f, self.cf2, fz.0, &self.adhesion),
-                derate * lateral_force(model, alpha_r, self.cr2, fz.1, &self.adhesion),
-            ),
-            fz,
-        }
-    }
-
-    /// The plant with friction tires: [`VehicleModel::tire_forces`], with rolling resistance,
-    /// drag and the standstill rule of the linear model.
-    #[inline(always)]
-    fn derivative_friction(&self, model: TireModel, s: &VehicleState, (sin, cos): (f64, f64), cmd: &Command) -> VehicleState {
-        let p = &self.params;
-        let f = self.tire_forces(model, s, cmd);
-        let ax = (f.fx.0 + f.fx.1) * self.inv_mass - self.trr_ieff - p.drag_long * s.vx * s.vx.abs() * self.inv_mass + s.vy * s.r;
-        VehicleState {
-            x: s.vx * cos - s.vy * sin,
-            y: s.vx * sin + s.vy * cos,
-            psi: s.r,
-            vx: if s.vx <= 0.0 && ax < 0.0 { 0.0 } else { ax },
-            vy: (f.fy.0 + f.fy.1 - p.drag_lat * s.vy * s.vy.abs()) * self.inv_mass - s.vx * s.r,
-            r: (p.lf * f.fy.0 - p.lr * f.fy.1) / p.yaw_inertia,
-        }
+        self.plant.tire_forces(model, s, cmd)
     }
 }
 
 /// The forces of the front and rear axles `(front, rear)` [N].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TireForces {
+pub struct TireForces<L = f64> {
     /// Longitudinal forces.
-    pub fx: (f64, f64),
+    pub fx: (L, L),
     /// Lateral forces.
-    pub fy: (f64, f64),
+    pub fy: (L, L),
     /// Normal loads.
-    pub fz: (f64, f64),
+    pub fz: (L, L),
 }
 
 /// Time derivative of the follower's state under `cmd` (held constant) on a dry road: eq.

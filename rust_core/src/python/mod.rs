@@ -434,10 +434,13 @@ impl CoreBatch {
         Ok(Self { batch: Batch::with_trajectories(&cfgs, &seeds, threads, self::trajectories(trajectories)).py()? })
     }
 
-    /// The episode parameters of every env, `(n, len(PARAM_FIELDS))` float64.
-    fn episode_params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let rows: Vec<f64> = self.batch.tasks().iter().flat_map(|t| t.params().values()).collect();
-        PyArray1::from_vec(py, rows).reshape([self.batch.len(), EpisodeParams::NAMES.len()])
+    /// The episode parameters of the envs `envs` (default: every env), `(len(envs),
+    /// len(PARAM_FIELDS))` float64.
+    #[pyo3(signature = (envs = None))]
+    fn episode_params<'py>(&self, py: Python<'py>, envs: Option<Vec<usize>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let envs = envs.unwrap_or_else(|| (0..self.batch.len()).collect());
+        let rows = envs.iter().map(|&i| self.batch.params(i).map(|p| p.values())).collect::<crate::Result<Vec<_>>>().py()?.concat();
+        PyArray1::from_vec(py, rows).reshape([envs.len(), EpisodeParams::NAMES.len()])
     }
 
     /// Number of envs.
@@ -484,21 +487,19 @@ impl CoreBatch {
 
     /// The complete state of env `i`.
     fn get_state<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyAny>> {
-        let n = self.batch.len();
-        let task = self.batch.tasks().get(i).ok_or_else(|| errors::to_py(Error::State(format!("env index {i} out of range for {n} envs"))))?;
-        to_python(py, &task.state())
+        to_python(py, &self.batch.state(i).py()?)
     }
 
     /// Restores env `i` from a state of an env with the same configuration.
     fn set_state(&mut self, i: usize, state: &Bound<'_, PyAny>) -> PyResult<()> {
         let st: TaskState = from_python(state, "state")?;
-        self.batch.task_mut(i).py()?.set_state(st).py()
+        self.batch.set_state(i, st).py()
     }
 
     /// The effective configuration (of env 0).
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_python(py, self.batch.tasks()[0].config())
+        to_python(py, self.batch.config(0).py()?)
     }
 }
 
@@ -681,5 +682,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("OBS_BOUND", OBS_BOUND)?;
     m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("SIMD", crate::sim::lane_isa())?;
     Ok(())
 }

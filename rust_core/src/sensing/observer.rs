@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Interval, Result, check, join};
+use crate::model::lanes::Real;
 use crate::sensing::sensors::Measurement;
 
 /// Gains of one observer channel.
@@ -113,13 +114,7 @@ impl ObserverParams {
 /// The sign with `sgn(0) = 0`, as the sliding-mode laws use it.
 #[inline]
 pub(crate) fn sgn(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
+    Real::sgn(x)
 }
 
 /// The sub-optimal algorithm on one signal.
@@ -153,30 +148,128 @@ impl SubOptimalObserver {
     /// One step of length `dt` with the measurement `y`; returns the derivative estimate.
     #[inline]
     pub fn update(&mut self, y: f64, dt: f64) -> f64 {
-        let p = self.params;
-        let e = y - self.y_hat;
-        let de = e - self.e_prev;
-        if de != 0.0 {
-            // The successive differences change sign: the previous sample was an extremum.
-            if de * self.de_prev < 0.0 {
-                self.e_max = self.e_prev;
-            }
-            self.de_prev = de;
-        }
-        self.e_prev = e;
-        self.update_converged();
-        let half = 0.5 * self.e_max;
-        let gamma = if (e - half) * (self.e_max - e) > 0.0 { p.gamma_star } else { 1.0 };
-        let eta = gamma * p.gain * sgn(e - half);
-        // Exact for eta held over the step.
-        self.y_hat += (self.v_hat + 0.5 * eta * dt) * dt;
-        self.v_hat += eta * dt;
-        self.v_hat
+        let g = Gains::of(&self.params);
+        let mut c = Channel::<f64>::of(self);
+        let v = c.update(&g, y, dt);
+        c.write(self);
+        v
     }
 
     /// Whether the derivative estimate is converged now.
     pub fn converged(&self) -> bool {
         self.converged
+    }
+}
+
+/// One channel's gains in the number type of the physics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains<L = f64> {
+    gamma_star: L,
+    gain: L,
+    /// `convergence_tol^2`.
+    tol2: L,
+}
+
+impl Gains {
+    /// The gains of `p`.
+    pub fn of(p: &ChannelParams) -> Self {
+        Self { gamma_star: p.gamma_star, gain: p.gain, tol2: p.convergence_tol * p.convergence_tol }
+    }
+}
+
+impl<L: Real> Gains<L> {
+    /// Lane `i` is `gains[i]`.
+    pub fn gather(gains: &[Gains]) -> Self {
+        Self { gamma_star: L::from_fn(|i| gains[i].gamma_star), gain: L::from_fn(|i| gains[i].gain), tol2: L::from_fn(|i| gains[i].tol2) }
+    }
+}
+
+/// The state of one observer channel, in the number type of the physics: what
+/// [`SubOptimalObserver`] holds besides its gains, one channel per lane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Channel<L: Real = f64> {
+    y_hat: L,
+    v_hat: L,
+    e_max: L,
+    e_prev: L,
+    de_prev: L,
+    converged: L::Mask,
+}
+
+impl Channel {
+    /// The state of `o`.
+    pub fn of(o: &SubOptimalObserver) -> Self {
+        Self { y_hat: o.y_hat, v_hat: o.v_hat, e_max: o.e_max, e_prev: o.e_prev, de_prev: o.de_prev, converged: o.converged }
+    }
+
+    /// Writes the state into `o`.
+    pub fn write(&self, o: &mut SubOptimalObserver) {
+        (o.y_hat, o.v_hat, o.e_max, o.e_prev, o.de_prev, o.converged) = (self.y_hat, self.v_hat, self.e_max, self.e_prev, self.de_prev, self.converged);
+    }
+}
+
+impl<L: Real> Channel<L> {
+    /// Lane `i`'s state.
+    pub fn lane(&self, i: usize) -> Channel {
+        Channel { y_hat: self.y_hat.lane(i), v_hat: self.v_hat.lane(i), e_max: self.e_max.lane(i), e_prev: self.e_prev.lane(i), de_prev: self.de_prev.lane(i), converged: L::mask_lane(self.converged, i) }
+    }
+
+    /// Lane `i` is `states[i]`.
+    pub fn gather(states: &[Channel]) -> Self {
+        Self {
+            y_hat: L::from_fn(|i| states[i].y_hat),
+            v_hat: L::from_fn(|i| states[i].v_hat),
+            e_max: L::from_fn(|i| states[i].e_max),
+            e_prev: L::from_fn(|i| states[i].e_prev),
+            de_prev: L::from_fn(|i| states[i].de_prev),
+            converged: L::mask_from_fn(|i| states[i].converged),
+        }
+    }
+
+    /// The derivative estimate.
+    #[inline(always)]
+    pub fn v_hat(&self) -> L {
+        self.v_hat
+    }
+
+    /// Where the derivative estimate is converged.
+    #[inline(always)]
+    pub fn converged(&self) -> L::Mask {
+        self.converged
+    }
+
+    /// Sets lane `i`.
+    pub fn set_lane(&mut self, i: usize, c: &Channel) {
+        self.y_hat.set_lane(i, c.y_hat);
+        self.v_hat.set_lane(i, c.v_hat);
+        self.e_max.set_lane(i, c.e_max);
+        self.e_prev.set_lane(i, c.e_prev);
+        self.de_prev.set_lane(i, c.de_prev);
+        let others = self.converged;
+        self.converged = L::mask_from_fn(|k| if k == i { c.converged } else { L::mask_lane(others, k) });
+    }
+
+    /// One step of length `dt` with the measurement `y` (sec. III's sub-optimal algorithm, the
+    /// switching of every lane a mask); returns the derivative estimate.
+    #[inline(always)]
+    pub fn update(&mut self, g: &Gains<L>, y: L, dt: f64) -> L {
+        let (zero, dt) = (L::splat(0.0), L::splat(dt));
+        let e = y - self.y_hat;
+        let de = e - self.e_prev;
+        // Where the successive differences change sign, the previous sample was an extremum.
+        let moved = de.ne(zero);
+        let turned = moved & (de * self.de_prev).lt(zero);
+        self.e_max = L::select(turned, self.e_prev, self.e_max);
+        self.de_prev = L::select(moved, de, self.de_prev);
+        self.e_prev = e;
+        self.converged = (L::splat(2.0) * g.gain * self.e_max.abs().max(self.e_prev.abs())).le(g.tol2);
+        let half = L::splat(0.5) * self.e_max;
+        let gamma = L::select(((e - half) * (self.e_max - e)).gt(zero), g.gamma_star, L::splat(1.0));
+        let eta = gamma * g.gain * (e - half).sgn();
+        // Exact for eta held over the step.
+        self.y_hat = self.y_hat + (self.v_hat + L::splat(0.5) * eta * dt) * dt;
+        self.v_hat = self.v_hat + eta * dt;
+        self.v_hat
     }
 }
 
@@ -246,6 +339,56 @@ impl Observers {
     /// The latest estimates.
     pub fn estimates(&self) -> Estimates {
         self.estimates
+    }
+
+    /// The observers with their channels' state `channels` and the estimates of measurement `m`.
+    pub fn with_state(&self, channels: [Channel; 3], m: &Measurement) -> Self {
+        let mut o = *self;
+        channels[0].write(&mut o.dxr);
+        channels[1].write(&mut o.dyr);
+        channels[2].write(&mut o.psi_r);
+        o.estimates = o.collect(m);
+        o
+    }
+}
+
+/// The three observers of a follower in each lane, in the number type of the physics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObserverLanes<L: Real> {
+    /// On `dxr`, `dyr`, `psi_r`.
+    pub channels: [Channel<L>; 3],
+    gains: [Gains<L>; 3],
+}
+
+impl<L: Real> ObserverLanes<L> {
+    /// Lane `i` is `observers[i]`.
+    pub fn gather(observers: &[&Observers]) -> Self {
+        let ch = |k: usize| -> Vec<Channel> { observers.iter().map(|o| Channel::of([&o.dxr, &o.dyr, &o.psi_r][k])).collect() };
+        let gains = |k: usize| -> Vec<Gains> { observers.iter().map(|o| Gains::of(&[&o.dxr, &o.dyr, &o.psi_r][k].params)).collect() };
+        Self {
+            channels: [Channel::gather(&ch(0)), Channel::gather(&ch(1)), Channel::gather(&ch(2))],
+            gains: [Gains::gather(&gains(0)), Gains::gather(&gains(1)), Gains::gather(&gains(2))],
+        }
+    }
+
+    /// Lane `i`'s channels.
+    pub fn lane(&self, i: usize) -> [Channel; 3] {
+        [self.channels[0].lane(i), self.channels[1].lane(i), self.channels[2].lane(i)]
+    }
+
+    /// Sets lane `i`'s channels.
+    pub fn set_lane(&mut self, i: usize, c: &[Channel; 3]) {
+        for (mine, c) in self.channels.iter_mut().zip(c) {
+            mine.set_lane(i, c);
+        }
+    }
+
+    /// One step with new measurements `(dxr, dyr, psi_r)`.
+    #[inline(always)]
+    pub fn update(&mut self, (dxr, dyr, psi_r): (L, L, L), dt: f64) {
+        self.channels[0].update(&self.gains[0], dxr, dt);
+        self.channels[1].update(&self.gains[1], dyr, dt);
+        self.channels[2].update(&self.gains[2], psi_r, dt);
     }
 }
 

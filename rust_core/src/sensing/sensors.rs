@@ -14,39 +14,64 @@ use serde::{Deserialize, Serialize};
 use crate::model::actuator::MAX_DELAY;
 use crate::model::delay::DelayLine;
 use crate::error::{Interval, Result, check, join};
+use crate::model::lanes::Real;
 use crate::rng::unit;
 
 /// What the follower can measure (Table 1) plus its own lateral speed, which the paper takes
-/// as known to the follower's state estimator. Everything else about the pair is hidden.
+/// as known to the follower's state estimator. Everything else about the pair is hidden. In the
+/// number type of the physics (one reading per lane).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Measurement {
+pub struct Measurement<L = f64> {
     /// Leader speed `vxl` [m/s].
-    pub vxl: f64,
+    pub vxl: L,
     /// Follower speed `vxs` [m/s].
-    pub vxs: f64,
+    pub vxs: L,
     /// Follower heading `psi_s` [rad].
-    pub psi_s: f64,
+    pub psi_s: L,
     /// Follower yaw rate `rs` [rad/s] (gyro).
-    pub rs: f64,
+    pub rs: L,
     /// Follower lateral speed `vys` [m/s].
-    pub vys: f64,
+    pub vys: L,
     /// Longitudinal offset `dxr` [m] (LiDAR).
-    pub dxr: f64,
+    pub dxr: L,
     /// Lateral offset `dyr` [m] (camera).
-    pub dyr: f64,
+    pub dyr: L,
     /// Relative heading `psi_r` [rad] (stereo vision).
-    pub psi_r: f64,
+    pub psi_r: L,
 }
 
 /// Number of measured channels.
 pub const CHANNELS: usize = 8;
 
-impl Measurement {
-    fn to_array(self) -> [f64; CHANNELS] {
+impl<L: Real> Measurement<L> {
+    fn to_array(self) -> [L; CHANNELS] {
         [self.vxl, self.vxs, self.psi_s, self.rs, self.vys, self.dxr, self.dyr, self.psi_r]
     }
-    fn from_array(a: [f64; CHANNELS]) -> Self {
+    fn from_array(a: [L; CHANNELS]) -> Self {
         Self { vxl: a[0], vxs: a[1], psi_s: a[2], rs: a[3], vys: a[4], dxr: a[5], dyr: a[6], psi_r: a[7] }
+    }
+
+    /// Lane `i`.
+    #[inline(always)]
+    pub fn lane(&self, i: usize) -> Measurement {
+        Measurement::from_array(self.to_array().map(|v| v.lane(i)))
+    }
+
+    /// Sets lane `i`.
+    #[inline(always)]
+    pub fn set_lane(&mut self, i: usize, m: &Measurement) {
+        let mut a = self.to_array();
+        for (v, x) in a.iter_mut().zip(m.to_array()) {
+            v.set_lane(i, x);
+        }
+        *self = Self::from_array(a);
+    }
+}
+
+impl Measurement {
+    /// This reading in every lane.
+    pub fn splat<L: Real>(&self) -> Measurement<L> {
+        Measurement::from_array(self.to_array().map(L::splat))
     }
 }
 
@@ -255,6 +280,16 @@ impl Sensors {
     /// The last reading.
     pub fn last(&self) -> Measurement {
         Measurement::from_array(self.held)
+    }
+
+    /// Whether every channel is ideal (the readings are the truth, and no noise is drawn).
+    pub fn is_ideal(&self) -> bool {
+        self.ideal
+    }
+
+    /// The suite with the last reading `held` (an ideal suite's readings are kept outside it).
+    pub fn with_last(&self, held: Measurement) -> Self {
+        Self { held: held.to_array(), ..self.clone() }
     }
 }
 

@@ -4,28 +4,40 @@
 //!
 //! Per physics step: every follower's RK4 step under its (actuated) command, the leader's step,
 //! then every follower's sensors, observers and V2V on the new state of its predecessor.
+//!
+//! The state is batch-major: a [`Sim`] holds `L::LANES` envs, one per lane of the number type
+//! `L` ([`crate::model::lanes`]; one env for `f64`), every follower a row of lanes (its plant,
+//! observers, held readings, commands and actuator lags, its car's precomputed model) and the
+//! leaders' states lanes too; what has no lane form (a leader's profiles or recording, sensors
+//! with noise streams and delay lines, dead-time lines, V2V links) lives per env beside them and
+//! runs lane by lane. One function steps every lane at once ([`Sim::step_all`]), the single env
+//! through the same arithmetic as a lane of the batch.
 
-use nalgebra::SVector;
+pub mod group;
+pub mod lane;
+pub mod platoon;
+
+pub use lane::Lane;
+
 use serde::{Deserialize, Serialize};
 
 use crate::control::smc::ControllerInput;
 use crate::error::{Error, Interval, Result, check, inconsistent};
 use crate::leader::scripted::HeadingSample;
-use crate::leader::{LeaderKinematics, LeaderModel, LeaderState, Scenario};
-use crate::model::actuator::Actuators;
-use crate::model::integrate::rk4;
-use crate::model::pose::{Pose, sin_cos_near};
-use crate::model::relative::{PairMotion, Relative, RelativeRates, geometry_between, rates};
+use crate::leader::lanes::LeaderLanes;
+use crate::leader::{LeaderKinematics, LeaderState, Scenario};
+use crate::model::actuator::{Actuators, lag};
+use crate::model::lanes::{LaneMask, Real, WIDTH, Wide};
+use multiversion::multiversion;
+use crate::model::pose::Pose;
+use crate::model::relative::{Relative, RelativeRates, geometry_between};
 use crate::model::tire::Adhesion;
-use crate::model::vehicle::{Command, VehicleModel, VehicleParams, VehicleState};
-use crate::sensing::observer::ObserverParams;
+use crate::model::vehicle::{Command, Plant, VehicleModel, VehicleParams, VehicleState};
 use crate::rng::mix;
-use crate::sensing::observer::{Estimates, Observers};
+use crate::sensing::observer::{Estimates, ObserverLanes, ObserverParams, Observers};
 use crate::sensing::sensors::{Measurement, Sensors};
 use crate::sensing::v2v::{V2vLink, V2vParams};
-use crate::sim::platoon::{FollowerParams, pose};
-
-pub mod platoon;
+use crate::sim::platoon::FollowerParams;
 
 /// Simulation and control rates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -129,7 +141,8 @@ impl Truth {
     }
 }
 
-/// One follower's own state: plant, sensors, observers, command, actuators, V2V link.
+/// One follower's own state: plant, sensors, observers, command, actuators, V2V link (the
+/// restorable form of a row of one env).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FollowerState {
     /// The plant.
@@ -146,7 +159,7 @@ pub struct FollowerState {
     pub v2v: Option<V2vLink>,
 }
 
-/// The complete, restorable state of a [`Sim`] (everything but the configuration).
+/// The complete, restorable state of one env of a [`Sim`] (everything but the configuration).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SimState {
     /// The episode's script.
@@ -159,33 +172,79 @@ pub struct SimState {
     pub followers: Vec<FollowerState>,
 }
 
-/// A follower's fixed parts: its car's model on the road.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Unit {
-    model: VehicleModel,
-    /// Whether commands reach the plant unchanged (the paper's ideal actuators).
-    ideal_actuators: bool,
-}
-
-/// A leader and its followers, stepped at the control rate.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Sim {
-    p: SimParams,
-    dt: f64,
-    substeps: u32,
-    st: SimState,
-    /// The leader's heading at its current distance (a function of `st.leader.s`).
-    heading: HeadingSample,
-    /// The segment of a recorded leader's trajectory reached (a search hint).
-    hint: usize,
-    units: Vec<Unit>,
-    /// Each follower's `(sin psi, cos psi)` after the last physics step (scratch).
-    trig: Vec<(f64, f64)>,
-}
-
 /// Seed of follower `i`'s sensor noise from the episode's noise seed (follower 0: the seed).
 fn follower_seed(seed: u64, i: usize) -> u64 {
     if i == 0 { seed } else { mix(seed ^ (i as u64).wrapping_mul(0xA24B_AED4_963E_E407)) }
+}
+
+/// One env's own parts: its sections, its episode's script and clock, its leader's state, and
+/// its followers' parts that have no lane form.
+#[derive(Debug, Clone, PartialEq)]
+struct Env {
+    p: SimParams,
+    scenario: Scenario,
+    /// Physics steps taken.
+    step: u64,
+    leader: LeaderState,
+    /// The leader's heading at its current distance (a function of `leader.s`).
+    heading: HeadingSample,
+    /// The segment of a recorded leader's trajectory reached (a search hint).
+    hint: usize,
+    /// Its followers' cars, front to back.
+    models: Vec<VehicleModel>,
+    /// Its followers' sensors (the readings of ideal ones are the rows' `held`).
+    sensors: Vec<Sensors>,
+    /// Its followers' actuators (their lag states are the rows' `lag`).
+    actuators: Vec<Actuators>,
+    /// Its followers' V2V links.
+    v2v: Vec<Option<V2vLink>>,
+    /// Its followers' observers' gains (their states are the rows').
+    observers: Vec<Observers>,
+    /// Whether each follower's actuators are ideal (the paper's: the plant sees the command).
+    ideal: Vec<bool>,
+}
+
+/// One follower of every lane: what it computes at the physics rate, in the number type `L`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Row<L: Real> {
+    vehicle: VehicleState<L>,
+    /// `(sin psi, cos psi)` after the last physics step (near the exact one, [`sin_cos_near`]).
+    trig: (L, L),
+    /// The command held (after saturation).
+    command: Command<L>,
+    /// The actuators' lagged outputs (the plant sees them unless the actuators are ideal).
+    lag: Command<L>,
+    /// `1 - exp(-dt / tau)` of the torque and steering lags.
+    lag_gain: Command<L>,
+    /// Largest steering change per physics step [rad] (infinite: unlimited).
+    steering_step_max: L,
+    /// Where the actuators are ideal (the plant sees the command) and where they have a dead
+    /// time (run lane by lane).
+    ideal_actuators: L::Mask,
+    dead_time: L::Mask,
+    /// Where the sensors are ideal (their readings are the truth).
+    ideal_sensors: L::Mask,
+    plant: Plant<L>,
+    /// The car's front axle ahead of its CG and rear axle behind it [m].
+    lf: L,
+    lr: L,
+    observers: ObserverLanes<L>,
+    /// The sensors' last readings.
+    held: Measurement<L>,
+}
+
+/// A leader and its followers in each of `L::LANES` envs, stepped at the control rate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sim<L: Real = f64> {
+    envs: Vec<Env>,
+    rows: Vec<Row<L>>,
+    /// The leaders over a control period (the envs' `leader` and `heading` between periods).
+    leaders: LeaderLanes<L>,
+    /// The leaders' rear axles behind their CGs [m].
+    leader_lr: L,
+    /// Physics step [s] and steps per control step, shared by every lane.
+    dt: f64,
+    substeps: u32,
 }
 
 impl Sim {
@@ -193,125 +252,71 @@ impl Sim {
     /// at `starts`; `seed` fixes the sensor noise and V2V losses. The parameters are a validated
     /// configuration's (the task validates it once).
     pub fn new(p: &SimParams, followers: &[FollowerParams], starts: &[VehicleState], scenario: Scenario, seed: u64) -> Result<Self> {
-        let params = followers;
-        if params.is_empty() || params.len() != starts.len() {
-            return Err(Error::Shape { field: "followers".into(), got: starts.len(), expected: params.len().max(1) });
+        if followers.is_empty() || followers.len() != starts.len() {
+            return Err(Error::Shape { field: "followers".into(), got: starts.len(), expected: followers.len().max(1) });
         }
         let (hz, dt) = (p.timing.physics_hz, p.timing.physics_dt());
-        let followers = params
-            .iter()
-            .zip(starts)
-            .enumerate()
-            .map(|(i, (f, start))| FollowerState {
-                vehicle: *start,
-                observers: Observers::new(&p.observer, &Measurement::default()),
-                sensors: Sensors::new(&f.sensors, hz, follower_seed(seed, i)),
-                command: Command::default(),
-                actuators: Actuators::new(&f.actuators, dt),
-                v2v: p.v2v.map(|v2v| V2vLink::new(&v2v, hz, mix(follower_seed(seed, i) ^ 0x5851_F42D_4C95_7F2D))),
-            })
-            .collect();
-        let units = params.iter().map(|f| Unit { model: VehicleModel::on_road(&f.vehicle, p.adhesion), ideal_actuators: f.actuators.is_ideal() }).collect();
-        let st = SimState { leader: scenario.leader_start, scenario, step: 0, followers };
-        let trig = st.followers.iter().map(|f| f.vehicle.psi.sin_cos()).collect();
-        let mut sim = Self { p: *p, dt, substeps: p.timing.substeps(), st, heading: HeadingSample::default(), hint: 0, units, trig };
-        sim.heading = sim.leader_heading();
-        let vxl = sim.st.scenario.leader.initial_speed();
-        let accel0 = sim.kinematics().accel;
+        let state = SimState {
+            leader: scenario.leader_start,
+            scenario,
+            step: 0,
+            followers: followers
+                .iter()
+                .zip(starts)
+                .enumerate()
+                .map(|(i, (f, start))| FollowerState {
+                    vehicle: *start,
+                    observers: Observers::new(&p.observer, &Measurement::default()),
+                    sensors: Sensors::new(&f.sensors, hz, follower_seed(seed, i)),
+                    command: Command::default(),
+                    actuators: Actuators::new(&f.actuators, dt),
+                    v2v: p.v2v.map(|v2v| V2vLink::new(&v2v, hz, mix(follower_seed(seed, i) ^ 0x5851_F42D_4C95_7F2D))),
+                })
+                .collect(),
+        };
+        let models = followers.iter().map(|f| VehicleModel::on_road(&f.vehicle, p.adhesion)).collect();
+        let ideal = followers.iter().map(|f| f.actuators.is_ideal()).collect();
+        let mut sim = Self::of_state(p, models, ideal, state);
+        // The first readings, from which the observers start (and the first V2V packet).
+        let vxl = sim.envs[0].scenario.leader.initial_speed();
+        let accel0 = sim.lane(0).kinematics().accel;
+        let leaders = sim.leaders();
         for i in 0..sim.len() {
-            let truth = sim.measurable(i, vxl);
-            let f = &mut sim.st.followers[i];
-            let first = f.sensors.measure(&truth, 0);
-            f.observers = Observers::new(&p.observer, &first);
-            if let Some(link) = f.v2v.as_mut() {
+            let truth = sim.measurable(&leaders, i, vxl);
+            let first = sim.envs[0].sensors[i].measure(&truth.lane(0), 0);
+            sim.rows[i].held.set_lane(0, &first);
+            let observers = Observers::new(&p.observer, &first);
+            sim.rows[i].observers = ObserverLanes::gather(&[&observers]);
+            sim.envs[0].observers[i] = observers;
+            if let Some(link) = sim.envs[0].v2v[i].as_mut() {
                 link.update(if i == 0 { accel0 } else { 0.0 }, 0);
             }
         }
         Ok(sim)
     }
 
-    /// Number of followers.
-    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
-    pub fn len(&self) -> usize {
-        self.st.followers.len()
-    }
-
-    /// Its sections of the configuration.
-    pub fn params(&self) -> &SimParams {
-        &self.p
-    }
-
-    /// Follower `i`'s car.
-    pub fn vehicle(&self, i: usize) -> &VehicleParams {
-        &self.units[i].model.params
-    }
-
-    /// The episode's scenario.
-    pub fn scenario(&self) -> &Scenario {
-        &self.st.scenario
-    }
-
-    /// Time [s].
-    pub fn time(&self) -> f64 {
-        self.st.step as f64 * self.dt
-    }
-
-    /// Control steps taken.
-    pub fn control_steps(&self) -> u64 {
-        self.st.step / self.substeps as u64
-    }
-
-    /// Whether the scenario's duration has elapsed.
-    pub fn finished(&self) -> bool {
-        self.time() >= self.st.scenario.duration - 0.5 * self.dt
-    }
-
-    /// The command follower 0 holds (after saturation).
-    pub fn command(&self) -> Command {
-        self.st.followers[0].command
-    }
-
-    /// What follower `i`'s actuators apply to its plant now (the command itself while they are
-    /// ideal).
-    pub fn applied_by(&self, i: usize) -> Command {
-        let f = &self.st.followers[i];
-        if self.units[i].ideal_actuators { f.command } else { f.actuators.applied }
-    }
-
-    /// What follower 0's actuators apply now.
-    pub fn applied(&self) -> Command {
-        self.applied_by(0)
-    }
-
-    /// What follower `i`'s controller may read: its sensors, observers and V2V.
-    pub fn input_of(&self, i: usize) -> ControllerInput {
-        let f = &self.st.followers[i];
-        ControllerInput { meas: f.sensors.last(), est: f.observers.estimates(), predecessor_accel: f.v2v.as_ref().map(V2vLink::received) }
-    }
-
-    /// What follower 0's controller may read.
-    pub fn input(&self) -> ControllerInput {
-        self.input_of(0)
-    }
-
-    /// Follower 0's observers' estimates.
-    pub fn estimates(&self) -> Estimates {
-        self.st.followers[0].observers.estimates()
-    }
-
-    /// Follower `i`'s observers' estimates.
-    pub fn estimates_of(&self, i: usize) -> Estimates {
-        self.st.followers[i].observers.estimates()
-    }
-
-    /// Whether the plant's state is finite.
-    pub fn is_finite(&self) -> bool {
-        self.st.followers.iter().all(|f| f.vehicle.is_finite()) && self.st.leader.is_finite()
-    }
-
-    /// A copy of the full state, to branch rollouts.
-    pub fn state(&self) -> &SimState {
-        &self.st
+    /// A one-env sim of `models` (one per follower, `ideal` where its actuators are) in state
+    /// `st`.
+    fn of_state(p: &SimParams, models: Vec<VehicleModel>, ideal: Vec<bool>, st: SimState) -> Self {
+        let f = &st.followers;
+        let env = Env {
+            p: *p,
+            step: st.step,
+            leader: st.leader,
+            heading: st.scenario.leader.heading(st.step as f64 * p.timing.physics_dt(), &st.leader),
+            hint: 0,
+            scenario: st.scenario,
+            models,
+            sensors: f.iter().map(|f| f.sensors.clone()).collect(),
+            actuators: f.iter().map(|f| f.actuators.clone()).collect(),
+            v2v: f.iter().map(|f| f.v2v.clone()).collect(),
+            observers: f.iter().map(|f| f.observers).collect(),
+            ideal,
+        };
+        let rows = f.iter().enumerate().map(|(i, f)| Row::of(&env, i, f)).collect();
+        let mut sim = Self { envs: vec![env], rows, leaders: LeaderLanes::default(), leader_lr: p.leader.lr, dt: p.timing.physics_dt(), substeps: p.timing.substeps() };
+        sim.load_leader(0);
+        sim
     }
 
     /// Restores a state taken from a `Sim` with the same configuration.
@@ -330,131 +335,26 @@ impl Sim {
                 link.validate()?;
             }
         }
-        self.st = st;
-        for (t, f) in self.trig.iter_mut().zip(&self.st.followers) {
-            *t = f.vehicle.psi.sin_cos();
-        }
-        self.heading = self.leader_heading();
+        let env = &self.envs[0];
+        *self = Self::of_state(&env.p, env.models.clone(), env.ideal.clone(), st);
         Ok(())
     }
 
-    /// The leader's heading now: at its distance along a scripted path (exactly, so that a
-    /// restored state continues bit for bit), or from its recorded trajectory.
-    fn leader_heading(&self) -> HeadingSample {
-        self.st.scenario.leader.heading(self.time(), &self.st.leader)
-    }
-
-    fn kinematics(&self) -> LeaderKinematics {
-        self.st.scenario.leader.kinematics(self.time(), &self.st.leader)
-    }
-
-    /// Follower `i`'s predecessor: its pose and the distance of its rear axle behind its CG.
-    fn predecessor(&self, i: usize) -> (Pose, f64) {
-        if i == 0 {
-            let (l, h) = (&self.st.leader, &self.heading);
-            (Pose { x: l.x, y: l.y, psi: h.psi, sin: h.sin, cos: h.cos }, self.p.leader.lr)
-        } else {
-            (pose(&self.st.followers[i - 1].vehicle, self.trig[i - 1]), self.units[i - 1].model.params.lr)
-        }
-    }
-
-    /// The true values of follower `i`'s measured signals; `vxl` the leader's speed.
-    fn measurable(&self, i: usize, vxl: f64) -> Measurement {
-        let f = &self.st.followers[i].vehicle;
-        let (lp, lr) = self.predecessor(i);
-        let rel = geometry_between(&pose(f, self.trig[i]), self.units[i].model.params.lf, &lp, lr);
-        let vxl = if i == 0 { vxl } else { self.st.followers[i - 1].vehicle.vx };
-        Measurement { vxl, vxs: f.vx, psi_s: f.psi, rs: f.r, vys: f.vy, dxr: rel.dxr, dyr: rel.dyr, psi_r: rel.psi_r }
-    }
-
-    /// Follower `i`'s derivative under its applied command.
-    fn derivative_of(&self, i: usize) -> VehicleState {
-        let f = &self.st.followers[i].vehicle;
-        self.units[i].model.derivative(f, f.psi.sin_cos(), &self.applied_by(i))
+    /// Its one env, read through the same functions as a lane of a batch.
+    pub fn env(&self) -> Lane<'_, f64> {
+        self.lane(0)
     }
 
     /// The plant's exact state of follower 0 and the leader now.
     pub fn truth(&self) -> Truth {
         let mut t = [Truth::default(); 1];
-        self.truths(&mut t);
+        self.env().truths(&mut t);
         t[0]
     }
 
     /// The plant's exact state now of every follower (`out[i]`) and its predecessor.
     pub fn truths(&self, out: &mut [Truth]) {
-        let k0 = self.kinematics();
-        let time = self.time();
-        // Scripted roads behind the first follower: the station of the car in front's front
-        // axle along the leader's path, and that front axle.
-        let (mut station, mut front) = (0.0, (0.0, 0.0));
-        let n = self.len();
-        for i in 0..out.len().min(n) {
-            let f = self.st.followers[i].vehicle;
-            let p = &self.units[i].model.params;
-            let (l, k, lr) = if i == 0 {
-                (self.st.leader, k0, self.p.leader.lr)
-            } else {
-                let v = self.st.followers[i - 1].vehicle;
-                let d = out[i - 1].accel;
-                let dr = self.derivative_of(i - 1).r;
-                let (sin_psi, cos_psi) = v.psi.sin_cos();
-                let road = out[i - 1].road_heading;
-                let k = LeaderKinematics { v: v.vx, accel: d, psi: v.psi, sin_psi, cos_psi, yaw_rate: v.r, yaw_accel: dr, psi_lane: v.psi - road, lateral_speed: v.vy };
-                (LeaderState { x: v.x, y: v.y, ..Default::default() }, k, self.units[i - 1].model.params.lr)
-            };
-            let rel = geometry_between(&f.pose(), p.lf, &Pose { x: l.x, y: l.y, psi: k.psi, sin: k.sin_psi, cos: k.cos_psi }, lr);
-            let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r, vyl: k.lateral_speed };
-            let d = self.derivative_of(i);
-            let (road_lateral, road_lateral_leader, road_heading) = match &self.st.scenario.leader {
-                // The pair: across the road, the follower sits where the leader does plus `dyr`
-                // (to the angles' first order: off by `gap psi_lane` while the leader changes
-                // lanes; kept, as the pair's numbers are the paper's).
-                LeaderModel::Scripted(_) if n == 1 => {
-                    let lateral = self.st.scenario.leader_lateral + l.lane_offset + rel.dyr;
-                    (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
-                }
-                // A string, along the road: each front axle's offset across the road from the car
-                // in front's (the leader's CG for the first) at the road's heading at their
-                // midpoint's station, exact on straight roads whatever the cars' headings (and
-                // to the chord's second order on curves); the stations step back by each car's
-                // `dxr`.
-                LeaderModel::Scripted(path) => {
-                    let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = path.heading.at(s); h.psi - h.psi_lane };
-                    let (behind, ahead, ahead_lateral) = if i == 0 {
-                        station = l.s;
-                        (l.s - self.p.leader.lr + rel.dxr, (l.x, l.y), self.st.scenario.leader_lateral + l.lane_offset)
-                    } else {
-                        let q = &self.units[i - 1].model.params;
-                        (station - (q.lf + q.lr) + rel.dxr, front, out[i - 1].road_lateral)
-                    };
-                    let (sin, cos) = road(0.5 * (behind + station)).sin_cos();
-                    let me = f.front_axle(p.lf);
-                    let lateral = ahead_lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos;
-                    station = behind;
-                    front = me;
-                    (lateral, ahead_lateral, road(behind))
-                }
-                LeaderModel::Recorded(r) => {
-                    let (sin, cos) = f.psi.sin_cos();
-                    let pos = r.road((f.x + p.lf * cos, f.y + p.lf * sin), time);
-                    let lateral_leader = if i == 0 { pos.lateral_leader } else { out[i - 1].road_lateral };
-                    (pos.lateral, lateral_leader, pos.heading)
-                }
-            };
-            out[i] = Truth {
-                t: time,
-                follower: f,
-                leader: l,
-                leader_kin: k,
-                rel,
-                rates: rates(&rel, &motion, &VehicleParams { lf: p.lf, lr, ..*p }),
-                accel: d.vx,
-                lateral_accel: d.vy + f.vx * f.r,
-                road_lateral,
-                road_lateral_leader,
-                road_heading,
-            };
-        }
+        self.env().truths(out);
     }
 
     /// Advances one control period, follower 0 holding `cmd` (a pair's step).
@@ -462,70 +362,333 @@ impl Sim {
         self.step_all(&[cmd])
     }
 
-    /// Advances one control period, follower `i` holding `cmds[i]` (saturated to its actuators'
-    /// ranges), which reaches its plant through its actuators. A non-finite command is rejected
-    /// and leaves the state unchanged.
-    pub fn step_all(&mut self, cmds: &[Command]) -> Result<()> {
-        if cmds.len() != self.len() {
-            return Err(Error::Shape { field: "commands".into(), got: cmds.len(), expected: self.len() });
+    /// What follower 0's controller may read: its sensors, observers and V2V.
+    pub fn input(&self) -> ControllerInput {
+        self.env().input(0)
+    }
+
+    /// What follower `i`'s controller may read.
+    pub fn input_of(&self, i: usize) -> ControllerInput {
+        self.env().input(i)
+    }
+
+    /// Follower 0's observers' estimates.
+    pub fn estimates(&self) -> Estimates {
+        self.env().estimates(0)
+    }
+
+    /// Follower `i`'s observers' estimates.
+    pub fn estimates_of(&self, i: usize) -> Estimates {
+        self.env().estimates(i)
+    }
+
+    /// The command follower 0 holds (after saturation).
+    pub fn command(&self) -> Command {
+        self.env().command(0)
+    }
+
+    /// What follower 0's actuators apply to its plant now (the command itself while they are
+    /// ideal).
+    pub fn applied(&self) -> Command {
+        self.env().applied(0)
+    }
+
+    /// What follower `i`'s actuators apply to its plant now.
+    pub fn applied_by(&self, i: usize) -> Command {
+        self.env().applied(i)
+    }
+
+    /// Follower `i`'s car.
+    pub fn vehicle(&self, i: usize) -> &VehicleParams {
+        self.env().vehicle(i)
+    }
+
+    /// The episode's scenario.
+    pub fn scenario(&self) -> &Scenario {
+        self.env().scenario()
+    }
+
+    /// Time [s].
+    pub fn time(&self) -> f64 {
+        self.env().time()
+    }
+
+    /// Whether the scenario's duration has elapsed.
+    pub fn finished(&self) -> bool {
+        self.env().finished()
+    }
+
+    /// Whether the plant's state is finite.
+    pub fn is_finite(&self) -> bool {
+        self.env().is_finite()
+    }
+
+    /// A copy of the full state, to branch rollouts.
+    pub fn state(&self) -> SimState {
+        self.env().state()
+    }
+
+    /// Its sections of the configuration.
+    pub fn params(&self) -> &SimParams {
+        self.env().params()
+    }
+
+    /// The leader's state.
+    pub fn leader(&self) -> LeaderState {
+        self.env().leader()
+    }
+}
+
+impl<L: Real> Sim<L> {
+    /// Lane `j`: one env.
+    pub fn lane(&self, j: usize) -> Lane<'_, L> {
+        Lane { sim: self, j }
+    }
+
+    /// Envs (lanes).
+    pub fn lanes(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Number of followers of every env.
+    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
+    pub fn len(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// The true values of follower `i`'s measured signals in every lane; `vxl` the leaders'
+    /// speeds.
+    #[inline(always)]
+    fn measurable(&self, leaders: &Leaders<L>, i: usize, vxl: L) -> Measurement<L> {
+        let r = &self.rows[i];
+        let f = &r.vehicle;
+        let (lp, lr, vxl) = if i == 0 {
+            (leaders.pose, leaders.lr, vxl)
+        } else {
+            let q = &self.rows[i - 1];
+            (pose_of(&q.vehicle, q.trig), q.lr, q.vehicle.vx)
+        };
+        let rel = geometry_between(&pose_of(f, r.trig), r.lf, &lp, lr);
+        Measurement { vxl, vxs: f.vx, psi_s: f.psi, rs: f.r, vys: f.vy, dxr: rel.dxr, dyr: rel.dyr, psi_r: rel.psi_r }
+    }
+}
+
+/// How a number type runs a control period's physics steps: `f64` inline, lane groups in a
+/// function compiled for each instruction set and picked for the CPU at run time.
+pub trait Stepped: Real {
+    /// Runs `sim.substeps` physics steps of the lanes in `active`.
+    fn run(sim: &mut Sim<Self>, active: Self::Mask);
+}
+
+impl Stepped for f64 {
+    #[inline]
+    fn run(sim: &mut Sim<f64>, active: bool) {
+        sim.run(active);
+    }
+}
+
+impl Stepped for Wide {
+    #[inline]
+    fn run(sim: &mut Sim<Wide>, active: LaneMask<WIDTH>) {
+        run_wide(sim, active);
+    }
+}
+
+/// The instruction set the lane groups run on, on this CPU: `"avx512"`, `"avx2"`, `"neon"` or
+/// `"baseline"` (the target's, e.g. SSE2), as [`run_wide`]'s dispatch picks it.
+pub fn lane_isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::is_x86_feature_detected as has;
+        let avx2 = has!("avx2") && has!("fma");
+        if avx2 && has!("avx512f") && has!("avx512dq") && has!("avx512vl") {
+            return "avx512";
         }
-        for (i, cmd) in cmds.iter().enumerate() {
+        if avx2 {
+            return "avx2";
+        }
+    }
+    #[cfg(target_arch = "aarch64")]
+    if std::arch::is_aarch64_feature_detected!("neon") {
+        return "neon";
+    }
+    "baseline"
+}
+
+/// [`Sim::run`] of a lane group, with every model inlined: compiled for AVX-512 (eight lanes in
+/// one register), AVX2 (two), and the target's baseline, dispatched on the CPU's features once.
+#[multiversion(targets("x86_64+avx512f+avx512dq+avx512vl+avx2+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn run_wide(sim: &mut Sim<Wide>, active: LaneMask<WIDTH>) {
+    sim.run(active);
+}
+
+impl<L: Stepped> Sim<L> {
+    /// Advances every env one control period, env `j`'s follower `i` holding `cmds[i * lanes +
+    /// j]` (saturated to its actuators' ranges), which reaches its plant through its actuators. A
+    /// non-finite command is rejected and leaves the state unchanged.
+    pub fn step_all(&mut self, cmds: &[Command]) -> Result<()> {
+        self.step_lanes(cmds, L::mask_from_fn(|_| true))
+    }
+
+    /// [`Sim::step_all`] of the lanes in `active` only. The others' own parts (leader, clock,
+    /// sensors, dead time, V2V) stay as they were; their cars' state is overwritten by that of
+    /// the first active lane and stepped with it, unread (the batch's padding and the lanes it
+    /// restarts).
+    pub(crate) fn step_lanes(&mut self, cmds: &[Command], active: L::Mask) -> Result<()> {
+        let (w, n) = (self.lanes(), self.len());
+        if cmds.len() != w * n {
+            return Err(Error::Shape { field: "commands".into(), got: cmds.len(), expected: w * n });
+        }
+        for (k, cmd) in cmds.iter().enumerate() {
             for (name, v) in [("torque", cmd.torque), ("steering", cmd.steering)] {
-                if !v.is_finite() {
-                    let field = if self.len() == 1 { format!("command.{name}") } else { format!("command[{i}].{name}") };
+                if !v.is_finite() && L::mask_lane(active, k % w) {
+                    let (i, j) = (k / w, k % w);
+                    let field = if w * n == 1 { format!("command.{name}") } else if w == 1 { format!("command[{i}].{name}") } else { format!("command[{i}, lane {j}].{name}") };
                     return Err(Error::NonFiniteAction { field, value: v });
                 }
             }
         }
-        for (i, cmd) in cmds.iter().enumerate() {
-            self.st.followers[i].command = self.units[i].model.params.saturate(*cmd);
+        let Some(first) = (0..w).find(|&j| L::mask_lane(active, j)) else { return Ok(()) };
+        for j in (0..w).filter(|&j| !L::mask_lane(active, j)) {
+            self.copy_cars(first, j);
         }
-        // Restart the leader's heading chain exactly at every control step, so that a restored
-        // state continues bit for bit.
-        self.heading = self.leader_heading();
-        let mut vxl;
-        for _ in 0..self.substeps {
-            let t = self.time();
-            for (i, (f, unit)) in self.st.followers.iter_mut().zip(&self.units).enumerate() {
-                let cmd = if unit.ideal_actuators { f.command } else { f.actuators.update(f.command) };
-                // RK4 in the global frame, stage trigonometry from the step's start.
-                // The model by reference: copying it (272 bytes) twice a substep was a tenth of
-                // the pair's step.
-                let (f0, model) = (f.vehicle, &unit.model);
-                let trig0 = f0.psi.sin_cos();
-                let rhs = |_t: f64, x: &SVector<f64, 6>| {
-                    let s = VehicleState::from_vector(x);
-                    model.derivative(&s, sin_cos_near(s.psi, f0.psi, trig0), &cmd).to_vector()
-                };
-                let mut f1 = VehicleState::from_vector(&rk4(rhs, t, &f0.to_vector(), self.dt));
-                // No reversing: a car braking to a stop stays stopped (MODEL.md "Low speed").
-                f1.vx = f1.vx.max(0.0);
-                f.vehicle = f1;
-                self.trig[i] = sin_cos_near(f1.psi, f0.psi, trig0);
+        for (i, row) in self.rows.iter_mut().enumerate() {
+            for j in 0..w {
+                let k = if L::mask_lane(active, j) { j } else { first };
+                row.command.set_lane(j, &self.envs[k].models[i].params.saturate(cmds[i * w + k]));
             }
-            (self.st.leader, self.heading, vxl) = self.st.scenario.leader.advance(t, self.dt, &self.st.leader, &self.heading, &mut self.hint);
-            self.st.step += 1;
-            let step = self.st.step;
-            for i in 0..self.len() {
-                let truth = self.measurable(i, vxl);
-                let f = &mut self.st.followers[i];
-                let meas = f.sensors.measure(&truth, step);
-                f.observers.update(&meas, self.dt);
-            }
-            if self.st.followers[0].v2v.is_some() {
-                self.broadcast(step);
-            }
+        }
+        for j in (0..w).filter(|&j| L::mask_lane(active, j)) {
+            let env = &self.envs[j];
+            self.leaders.restart_lane(j, env.scenario.leader.scripted(), env.step as f64 * self.dt, &env.leader, &env.heading);
+        }
+        L::run(self, active);
+        // Restart the heading chains exactly at every control step, so that a restored state
+        // continues bit for bit.
+        for j in (0..w).filter(|&j| L::mask_lane(active, j)) {
+            let env = &mut self.envs[j];
+            env.leader = self.leaders.lane(j).0;
+            env.heading = env.scenario.leader.heading(env.step as f64 * self.dt, &env.leader);
         }
         Ok(())
     }
+}
 
-    /// Every follower receives its predecessor's acceleration (CACC platoons).
-    fn broadcast(&mut self, step: u64) {
-        for i in (0..self.len()).rev() {
-            let accel = if i == 0 { self.kinematics().accel } else { self.derivative_of(i - 1).vx };
-            if let Some(link) = self.st.followers[i].v2v.as_mut() {
-                link.update(accel, step);
+impl<L: Real> Sim<L> {
+    /// The control period's physics steps of the lanes in `active`.
+    #[inline(always)]
+    fn run(&mut self, active: L::Mask) {
+        for _ in 0..self.substeps {
+            self.substep(active);
+        }
+    }
+
+    /// One physics step of every lane (the own parts of the lanes in `active` only).
+    #[inline(always)]
+    fn substep(&mut self, active: L::Mask) {
+        let (dt, w) = (self.dt, self.lanes());
+        for (i, row) in self.rows.iter_mut().enumerate() {
+            // What reaches the plant: the command, or the actuators' lags after the dead time.
+            let mut u = row.command;
+            if L::any(row.dead_time & active) {
+                for j in (0..w).filter(|&j| L::mask_lane(row.dead_time & active, j)) {
+                    u.set_lane(j, &self.envs[j].actuators[i].delay(row.command.lane(j)));
+                }
+            }
+            let lagged = lag(&row.lag, &u, &row.lag_gain, row.steering_step_max);
+            row.lag = Command { torque: L::select(row.ideal_actuators, row.lag.torque, lagged.torque), steering: L::select(row.ideal_actuators, row.lag.steering, lagged.steering) };
+            let cmd = Command { torque: L::select(row.ideal_actuators, row.command.torque, row.lag.torque), steering: L::select(row.ideal_actuators, row.command.steering, row.lag.steering) };
+            // RK4 in the global frame, stage trigonometry from the exact one of the step's start.
+            let trig0 = row.vehicle.psi.sin_cos();
+            (row.vehicle, row.trig) = row.plant.step(&row.vehicle, trig0, &cmd, dt);
+        }
+        let t = L::from_fn(|j| self.envs[j].step as f64 * dt);
+        let (mut vxl, slow) = self.leaders.advance(t, dt, active);
+        if L::any(slow) {
+            for j in (0..w).filter(|&j| L::mask_lane(slow, j)) {
+                let env = &mut self.envs[j];
+                let (st, h) = self.leaders.lane(j);
+                let t = t.lane(j);
+                let (leader, heading, v) = env.scenario.leader.advance(t, dt, &st, &h, &mut env.hint);
+                self.leaders.set_lane(j, env.scenario.leader.scripted(), t + dt, &leader, &heading);
+                vxl.set_lane(j, v);
+            }
+        }
+        for (j, env) in self.envs.iter_mut().enumerate() {
+            if L::mask_lane(active, j) {
+                env.step += 1;
+            }
+        }
+        let leaders = self.leaders();
+        for i in 0..self.len() {
+            let truth = self.measurable(&leaders, i, vxl);
+            let row = &mut self.rows[i];
+            let mut held = truth;
+            let noisy = !row.ideal_sensors & active;
+            if L::any(noisy) {
+                for j in (0..w).filter(|&j| L::mask_lane(noisy, j)) {
+                    let env = &mut self.envs[j];
+                    held.set_lane(j, &env.sensors[i].measure(&truth.lane(j), env.step));
+                }
+            }
+            row.held = held;
+            row.observers.update((held.dxr, held.dyr, held.psi_r), dt);
+        }
+        if self.envs.iter().any(|e| e.v2v[0].is_some()) {
+            self.broadcast(active);
+        }
+    }
+
+    /// Every follower of the lanes in `active` receives its predecessor's acceleration (CACC
+    /// platoons).
+    fn broadcast(&mut self, active: L::Mask) {
+        for j in (0..self.lanes()).filter(|&j| L::mask_lane(active, j)) {
+            if self.envs[j].v2v[0].is_none() {
+                continue;
+            }
+            let step = self.envs[j].step;
+            for i in (0..self.len()).rev() {
+                let accel = if i == 0 { self.leader_kinematics(j).accel } else { self.lane(j).derivative(i - 1).vx };
+                if let Some(link) = self.envs[j].v2v[i].as_mut() {
+                    link.update(accel, step);
+                }
             }
         }
     }
+}
+
+/// The leaders of every lane, as their followers' sensors see them: the pose and the distance of
+/// the rear axle behind the CG.
+struct Leaders<L: Real> {
+    pose: Pose<L>,
+    lr: L,
+}
+
+impl<L: Real> Sim<L> {
+    /// The leaders now.
+    #[inline(always)]
+    fn leaders(&self) -> Leaders<L> {
+        let (x, y, psi, sin, cos) = self.leaders.pose();
+        Leaders { pose: Pose { x, y, psi, sin, cos }, lr: self.leader_lr }
+    }
+
+    /// Lane `j`'s leader enters the leader lanes (at the start of a control period, and when a
+    /// lane is replaced).
+    pub(super) fn load_leader(&mut self, j: usize) {
+        let env = &self.envs[j];
+        self.leaders.set_lane(j, env.scenario.leader.scripted(), env.step as f64 * self.dt, &env.leader, &env.heading);
+        self.leader_lr.set_lane(j, env.p.leader.lr);
+    }
+
+    /// Lane `j`'s leader's motion inside a control period.
+    fn leader_kinematics(&self, j: usize) -> LeaderKinematics {
+        let env = &self.envs[j];
+        env.scenario.leader.kinematics(env.step as f64 * self.dt, &self.leaders.lane(j).0)
+    }
+}
+
+/// A car's pose in every lane as the relative kinematics read it.
+#[inline(always)]
+fn pose_of<L: Real>(v: &VehicleState<L>, (sin, cos): (L, L)) -> Pose<L> {
+    Pose { x: v.x, y: v.y, psi: v.psi, sin, cos }
 }

@@ -24,10 +24,11 @@ use crate::control::trail::Trail;
 use crate::error::{Error, Result};
 use crate::leader::recorded::TrajectorySet;
 use crate::leader::{LeaderModel, Scenario};
+use crate::model::lanes::Real;
 use crate::model::vehicle::{Command, VehicleParams, VehicleState};
 use crate::road::RoadOutline;
 use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, line_up};
-use crate::sim::{Sim, SimState, Truth};
+use crate::sim::{Lane, Sim, SimState, Truth};
 use crate::task::action::{action_to_command, clip, command_to_action};
 use crate::task::episode::{Draw, EpisodeState, FollowerEpisode, noise_seed, nominal_vehicle};
 use crate::task::info::{INFO_LEN, info_row};
@@ -65,9 +66,20 @@ pub struct TaskState {
     pub episode: EpisodeState,
 }
 
-/// One car-following environment: a leader and one follower (the pair) or a platoon.
+/// One car-following environment: a leader and one follower (the pair) or a platoon. Its
+/// [`TaskCore`] over a one-env [`Sim`]; the batch steps eight cores over one [`Sim`] of eight
+/// lanes, through the same functions.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {
+    core: TaskCore,
+    sim: Sim,
+}
+
+/// One env's task apart from its cars: the configuration and the episode's draws, the
+/// episode's bookkeeping, the controllers of the followers no agent drives, and the step's
+/// scratch. Its functions read the cars from lane `j` of a [`Sim`] of any number type.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct TaskCore {
     /// The configuration as given (validated once, when the task was made).
     cfg: Config,
     /// The configuration the episode runs: `cfg` with the first follower's and the road's draws.
@@ -76,9 +88,8 @@ pub struct Task {
     trajectories: Option<Arc<TrajectorySet>>,
     /// Each follower's physical parameters this episode.
     params: Vec<EpisodeParams>,
-    sim: Sim,
     st: EpisodeState,
-    /// `sim.truths()` now (derived, kept to spare recomputing it per step).
+    /// The sim's truths now (derived, kept to spare recomputing them per step).
     truth: Vec<Truth>,
     /// The controllers of the followers no agent drives.
     pilots: Vec<Option<Pilot>>,
@@ -126,17 +137,248 @@ impl Task {
     pub fn from_valid(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
         let draw = Draw::new(cfg, seed);
         let scenario = draw.scenario(cfg, trajectories.as_ref(), seed)?;
-        Self::start(cfg, trajectories, draw, scenario, seed)
+        TaskCore::start(cfg, trajectories, draw, scenario, seed)
     }
 
     /// A task on a given scenario (e.g. a user-scripted leader).
     pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
         cfg.validate()?;
         scenario.validate("scenario")?;
-        Self::start(cfg, None, Draw::new(cfg, seed), scenario, seed)
+        TaskCore::start(cfg, None, Draw::new(cfg, seed), scenario, seed)
     }
 
-    fn start(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, draw: Draw, scenario: Scenario, seed: u64) -> Result<Self> {
+    /// The task of `core` over `sim`.
+    pub(crate) fn of(core: TaskCore, sim: Sim) -> Self {
+        Self { core, sim }
+    }
+
+    /// Its core and its cars.
+    pub(crate) fn into_parts(self) -> (TaskCore, Sim) {
+        (self.core, self.sim)
+    }
+
+    /// Starts a new episode with `seed` (the random scenario and any randomised parameters are
+    /// drawn from it).
+    pub fn reset(&mut self, seed: u64) -> Result<()> {
+        *self = self.core.restart(seed)?;
+        Ok(())
+    }
+
+    /// The configuration, as given.
+    pub fn config(&self) -> &Config {
+        &self.core.cfg
+    }
+
+    /// The configuration the episode runs: the given one with its `randomize` draws (the first
+    /// follower's and the road's).
+    pub fn episode_config(&self) -> &Config {
+        &self.core.episode
+    }
+
+    /// Number of followers (rows).
+    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
+    pub fn len(&self) -> usize {
+        self.sim.len()
+    }
+
+    /// The follower whose row the single-row accessors read: the agent's (the pair's follower, or
+    /// `platoon.agent_index`), else the first.
+    pub fn primary(&self) -> usize {
+        self.core.primary()
+    }
+
+    /// The primary follower's physical parameters this episode (drawn by `randomize`, or as
+    /// configured).
+    pub fn params(&self) -> &EpisodeParams {
+        self.core.params()
+    }
+
+    /// Follower `i`'s physical parameters this episode.
+    pub fn row_params(&self, i: usize) -> &EpisodeParams {
+        &self.core.params[i]
+    }
+
+    /// The cars.
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// Whether the episode has ended.
+    pub fn done(&self) -> bool {
+        self.core.st.done
+    }
+
+    /// Why the episode terminated, if it did: the first follower of the string that failed.
+    pub fn reason(&self) -> Option<TerminationReason> {
+        self.core.st.followers.iter().find_map(|f| f.reason)
+    }
+
+    /// Why follower `i` ended the episode, if it did (`None` also when another car failed).
+    pub fn row_reason(&self, i: usize) -> Option<TerminationReason> {
+        self.core.st.followers[i].reason
+    }
+
+    /// The primary follower's last reward terms.
+    pub fn terms(&self) -> RewardTerms {
+        self.core.row_terms(self.primary())
+    }
+
+    /// Follower `i`'s last reward terms.
+    pub fn row_terms(&self, i: usize) -> RewardTerms {
+        self.core.row_terms(i)
+    }
+
+    /// Follower `i`'s last (clipped) action, its autopilot's where one drives it.
+    pub fn row_action(&self, i: usize) -> [f64; 2] {
+        self.core.st.followers[i].last_action
+    }
+
+    /// What the primary follower's controller may read now.
+    pub fn input(&self) -> ControllerInput {
+        self.sim.input_of(self.primary())
+    }
+
+    /// One control step of the pair (or of a platoon's one agent) with a normalized action
+    /// (clipped to `[-1, 1]`). A non-finite action is rejected and leaves the state unchanged;
+    /// so is a step after the episode ended.
+    pub fn step(&mut self, action: [f64; 2]) -> Result<StepOutcome> {
+        let n = self.len();
+        if n == 1 {
+            return self.step_rows(&[action]);
+        }
+        let Some(k) = self.core.cfg.platoon.agent_index.filter(|&k| k >= 1) else {
+            return Err(Error::State(format!("a platoon of {n} followers driven by agents takes one action per follower (step_rows)")));
+        };
+        let mut rows = [[0.0; 2]; MAX_FOLLOWERS as usize];
+        rows[k as usize - 1] = action;
+        self.step_rows(&rows[..n])
+    }
+
+    /// One control step with one normalized action per follower (`actions[i]`, clipped to
+    /// `[-1, 1]`; ignored for the followers a controller drives). A non-finite action is
+    /// rejected and leaves the state unchanged; so is a step after the episode ended. Any
+    /// follower's failure ends the episode for all.
+    pub fn step_rows(&mut self, actions: &[[f64; 2]]) -> Result<StepOutcome> {
+        self.core.check_step(actions, None)?;
+        self.core.plan_commands(self.sim.env(), actions);
+        self.sim.step_all(&self.core.cmds)?;
+        Ok(self.core.finish_step(self.sim.env()))
+    }
+
+    /// Writes the primary follower's observation (scaled, clipped, never NaN) into
+    /// `out[..mode.len()]`.
+    pub fn observe(&self, out: &mut [f32]) {
+        self.observe_row(self.primary(), out);
+    }
+
+    /// Writes follower `i`'s observation into `out[..mode.len()]`.
+    pub fn observe_row(&self, i: usize, out: &mut [f32]) {
+        self.core.observe_as(self.sim.env(), i, self.core.cfg.observation, out);
+    }
+
+    /// Writes follower `i`'s privileged (`"full"`) observation into `out[..16]`, whatever the
+    /// configured mode: a centralised critic's view.
+    pub fn observe_full(&self, i: usize, out: &mut [f32]) {
+        self.core.observe_as(self.sim.env(), i, ObservationMode::Full, out);
+    }
+
+    /// The primary follower's diagnostics of [`INFO_FIELDS`], in order.
+    pub fn info_values(&self) -> [f64; INFO_LEN] {
+        self.info_row(self.primary())
+    }
+
+    /// Follower `i`'s diagnostics of [`INFO_FIELDS`], in order.
+    pub fn info_row(&self, i: usize) -> [f64; INFO_LEN] {
+        self.core.info_row(self.sim.env(), i)
+    }
+
+    /// The road from `behind` metres behind the leader to `ahead` metres ahead, from the
+    /// scenario's own geometry (for drawing).
+    pub fn road_outline(&self, behind: f64, ahead: f64) -> RoadOutline {
+        let e = &self.core.episode;
+        self.sim.scenario().road_outline(&e.road, e.trajectory.corridor, self.sim.leader().s, behind, ahead)
+    }
+
+    /// A copy of the full state, to branch rollouts.
+    pub fn state(&self) -> TaskState {
+        TaskState { sim: self.sim.state(), episode: self.core.st.clone() }
+    }
+
+    /// Restores a state taken from a task with the same configuration.
+    pub fn set_state(&mut self, mut st: TaskState) -> Result<()> {
+        let core = &mut self.core;
+        if let LeaderModel::Recorded(r) = &mut st.sim.scenario.leader {
+            let set = core.trajectories.as_ref().ok_or_else(|| Error::State("the state replays a recorded leader, but this env has no trajectories".into()))?;
+            r.attach(set)?;
+        }
+        let n = self.sim.len();
+        if st.episode.followers.len() != n || st.sim.followers.len() != n {
+            return Err(Error::State(format!("the state is of {} followers, this env has {n}", st.episode.followers.len())));
+        }
+        if st.episode.followers.iter().zip(&core.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_))))
+            || st.episode.trails.len() != core.st.trails.len()
+            || st.episode.trails.iter().zip(&core.st.trails).any(|(a, b)| a.is_some() != b.is_some())
+        {
+            return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index, controller or steering)".into()));
+        }
+        let draw = Draw::new(&core.cfg, st.episode.seed);
+        if draw.episode == core.episode && (0..n).all(|i| draw.followers[i].vehicle == *self.sim.vehicle(i)) {
+            self.sim.set_state(st.sim)?;
+        } else {
+            // Another episode's draw of the randomised parameters; nothing changes on an error.
+            let starts: Vec<VehicleState> = st.sim.followers.iter().map(|f| f.vehicle).collect();
+            let mut sim = Sim::new(&draw.episode.sim_params(), &draw.followers, &starts, st.sim.scenario.clone(), 0)?;
+            sim.set_state(st.sim)?;
+            self.sim = sim;
+            core.episode = draw.episode;
+        }
+        core.params = draw.params;
+        core.st = st.episode;
+        self.sim.truths(&mut core.truth);
+        Ok(())
+    }
+
+    /// Follower `i`'s parameters in the episode running (for the recorded replay).
+    pub(crate) fn follower_params(&self, i: usize) -> FollowerParams {
+        let e = &self.core.episode;
+        FollowerParams { vehicle: *self.sim.vehicle(i), sensors: e.sensors, actuators: e.actuators }
+    }
+}
+
+/// Checks a step's actions (one per follower, `agents` a bit per follower an agent drives;
+/// `env` names the env of a batch in errors) before anything moves: finite where an agent
+/// drives, and an episode still running (not `done`).
+pub(crate) fn check_actions(actions: &[[f64; 2]], agents: u64, done: bool, env: Option<usize>) -> Result<()> {
+    let n = actions.len();
+    for (i, a) in actions.iter().enumerate() {
+        if agents >> i & 1 == 0 {
+            continue;
+        }
+        for (j, name) in ["torque", "steering"].into_iter().enumerate() {
+            if !a[j].is_finite() {
+                let at = match (env, n) {
+                    (None, 1) => format!("{j}"),
+                    (None, _) => format!("{i}, {j}"),
+                    (Some(e), 1) => format!("{e}, {j}"),
+                    (Some(e), _) => format!("{e}, {i}, {j}"),
+                };
+                let field = if env.is_some() { format!("actions[{at}] ({name})") } else { format!("action[{at}] ({name})") };
+                return Err(Error::NonFiniteAction { field, value: a[j] });
+            }
+        }
+    }
+    if done {
+        return Err(Error::State(match env {
+            None => "the episode has ended; call reset() before step()".into(),
+            Some(e) => format!("env {e} has ended its episode; reset it before stepping"),
+        }));
+    }
+    Ok(())
+}
+
+impl TaskCore {
+    /// The start of an episode of `scenario` with the draws `draw` of `seed`.
+    fn start(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, draw: Draw, scenario: Scenario, seed: u64) -> Result<Task> {
         let Draw { episode, followers: params, params: drawn } = draw;
         let sim_params = episode.sim_params();
         let first = scenario.follower_start;
@@ -172,19 +414,24 @@ impl Task {
             Vec::new()
         };
         let st = EpisodeState { seed, done: false, followers, trails };
-        Ok(Self {
+        let core = Self {
             cfg: cfg.clone(),
             episode,
             trajectories,
             params: drawn,
-            sim,
             st,
             truth,
             pilots,
             cmds: vec![Command::default(); n],
             plan: vec![Plan::default(); n],
             string: vec![0.0; n],
-        })
+        };
+        Ok(Task { core, sim })
+    }
+
+    /// A new episode of the same configuration with `seed`.
+    pub(crate) fn restart(&self, seed: u64) -> Result<Task> {
+        Task::from_valid(&self.cfg, self.trajectories.clone(), seed)
     }
 
     /// The controller of follower `i`, if no agent drives it: `platoon.controller` on the car it
@@ -197,146 +444,65 @@ impl Task {
         Some(Pilot::new(cfg.platoon.controller, &cfg.controller, cfg.spacing, believed, cfg.timing.control_dt()))
     }
 
-    /// Starts a new episode with `seed` (the random scenario and any randomised parameters are
-    /// drawn from it).
-    pub fn reset(&mut self, seed: u64) -> Result<()> {
-        *self = Self::from_valid(&self.cfg, self.trajectories.clone(), seed)?;
-        Ok(())
-    }
-
     /// The configuration, as given.
-    pub fn config(&self) -> &Config {
+    pub(crate) fn config(&self) -> &Config {
         &self.cfg
     }
 
-    /// The configuration the episode runs: the given one with its `randomize` draws (the first
-    /// follower's and the road's).
-    pub fn episode_config(&self) -> &Config {
-        &self.episode
-    }
-
-    /// Number of followers (rows).
-    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
-    pub fn len(&self) -> usize {
-        self.sim.len()
-    }
-
-    /// The follower whose row the single-row accessors read: the agent's (the pair's follower, or
-    /// `platoon.agent_index`), else the first.
-    pub fn primary(&self) -> usize {
+    /// See [`Task::primary`].
+    pub(crate) fn primary(&self) -> usize {
         match self.cfg.platoon.agent_index {
             Some(k) if k >= 1 => k as usize - 1,
             _ => 0,
         }
     }
 
-    /// The primary follower's physical parameters this episode (drawn by `randomize`, or as
-    /// configured).
-    pub fn params(&self) -> &EpisodeParams {
+    /// See [`Task::params`].
+    pub(crate) fn params(&self) -> &EpisodeParams {
         &self.params[self.primary()]
     }
 
-    /// Follower `i`'s physical parameters this episode.
-    pub fn row_params(&self, i: usize) -> &EpisodeParams {
-        &self.params[i]
-    }
-
-    /// The cars.
-    pub fn sim(&self) -> &Sim {
-        &self.sim
-    }
-
-    /// Whether the episode has ended.
-    pub fn done(&self) -> bool {
-        self.st.done
-    }
-
-    /// Why the episode terminated, if it did: the first follower of the string that failed.
-    pub fn reason(&self) -> Option<TerminationReason> {
-        self.st.followers.iter().find_map(|f| f.reason)
-    }
-
-    /// Why follower `i` ended the episode, if it did (`None` also when another car failed).
-    pub fn row_reason(&self, i: usize) -> Option<TerminationReason> {
-        self.st.followers[i].reason
-    }
-
-    /// The primary follower's last reward terms.
-    pub fn terms(&self) -> RewardTerms {
-        self.st.followers[self.primary()].terms
-    }
-
     /// Follower `i`'s last reward terms.
-    pub fn row_terms(&self, i: usize) -> RewardTerms {
+    pub(crate) fn row_terms(&self, i: usize) -> RewardTerms {
         self.st.followers[i].terms
     }
 
-    /// Follower `i`'s last (clipped) action, its autopilot's where one drives it.
-    pub fn row_action(&self, i: usize) -> [f64; 2] {
-        self.st.followers[i].last_action
+    /// The commands [`TaskCore::plan_commands`] decided, one per follower.
+    pub(crate) fn commands(&self) -> &[Command] {
+        &self.cmds
     }
 
-    /// What the primary follower's controller may read now.
-    pub fn input(&self) -> ControllerInput {
-        self.sim.input_of(self.primary())
-    }
-
-    /// One control step of the pair (or of a platoon's one agent) with a normalized action
-    /// (clipped to `[-1, 1]`). A non-finite action is rejected and leaves the state unchanged;
-    /// so is a step after the episode ended.
-    pub fn step(&mut self, action: [f64; 2]) -> Result<StepOutcome> {
-        let n = self.len();
-        if n == 1 {
-            return self.step_rows(&[action]);
-        }
-        let Some(k) = self.cfg.platoon.agent_index.filter(|&k| k >= 1) else {
-            return Err(Error::State(format!("a platoon of {n} followers driven by agents takes one action per follower (step_rows)")));
-        };
-        let mut rows = [[0.0; 2]; MAX_FOLLOWERS as usize];
-        rows[k as usize - 1] = action;
-        self.step_rows(&rows[..n])
-    }
-
-    /// One control step with one normalized action per follower (`actions[i]`, clipped to
-    /// `[-1, 1]`; ignored for the followers a controller drives). A non-finite action is
-    /// rejected and leaves the state unchanged; so is a step after the episode ended. Any
-    /// follower's failure ends the episode for all.
-    pub fn step_rows(&mut self, actions: &[[f64; 2]]) -> Result<StepOutcome> {
-        let n = self.len();
+    /// Checks a step's actions (one per follower; `env` names the env of a batch in errors)
+    /// before anything moves: finite where an agent drives, and an episode still running.
+    pub(crate) fn check_step(&self, actions: &[[f64; 2]], env: Option<usize>) -> Result<()> {
+        let n = self.cmds.len();
         if actions.len() != n {
             return Err(Error::Shape { field: "actions".into(), got: actions.len(), expected: n });
         }
-        for (i, a) in actions.iter().enumerate() {
-            if !self.cfg.platoon.is_agent(i) {
-                continue;
-            }
-            for (j, name) in ["torque", "steering"].into_iter().enumerate() {
-                if !a[j].is_finite() {
-                    let field = if n == 1 { format!("action[{j}] ({name})") } else { format!("action[{i}, {j}] ({name})") };
-                    return Err(Error::NonFiniteAction { field, value: a[j] });
-                }
-            }
-        }
-        if self.st.done {
-            return Err(Error::State("the episode has ended; call reset() before step()".into()));
-        }
-        self.plan_commands(actions);
-        self.sim.step_all(&self.cmds)?;
-        self.sim.truths(&mut self.truth);
-        self.follow_trails();
-        self.score()
+        check_actions(actions, self.agents(), self.st.done, env)
     }
 
-    /// Every follower's action and command for this step, decided before anything moves: an
-    /// error after it leaves the state as it was.
-    fn plan_commands(&mut self, actions: &[[f64; 2]]) {
+    /// Whether the episode has ended.
+    pub(crate) fn done(&self) -> bool {
+        self.st.done
+    }
+
+    /// The followers agents drive, a bit each (follower `i`: bit `i`).
+    pub(crate) fn agents(&self) -> u64 {
+        (0..self.cmds.len()).filter(|&i| self.cfg.platoon.is_agent(i)).fold(0, |m, i| m | 1 << i)
+    }
+
+    /// Every follower's action and command for this step (into [`TaskCore::commands`]),
+    /// decided before anything moves, from `sim`: an error after it leaves the
+    /// state as it was.
+    pub(crate) fn plan_commands<L: Real>(&mut self, sim: Lane<'_, L>, actions: &[[f64; 2]]) {
         let cfg = &self.cfg;
         #[allow(clippy::needless_range_loop)] // one follower's pieces across several vectors
-        for i in 0..self.len() {
+        for i in 0..self.cmds.len() {
             let nominal = nominal_vehicle(cfg, i);
             let (a, pilot) = match &self.pilots[i] {
                 Some(p) => {
-                    let (cmd, state) = p.step(self.st.followers[i].pilot, &self.sim.input_of(i));
+                    let (cmd, state) = p.step(self.st.followers[i].pilot, &sim.input(i));
                     let trail = self.st.trails.get_mut(i).and_then(Option::as_mut);
                     let believed = cfg.controller.model.over(&nominal);
                     let cmd = steer_on_trail(trail, &self.truth[i].follower, &cfg.controller, &believed, cmd);
@@ -345,32 +511,40 @@ impl Task {
                 None => (clip(actions[i]), None),
             };
             self.cmds[i] = action_to_command(a, &nominal);
-            self.plan[i] = Plan { action: a, pilot, steering: self.sim.applied_by(i).steering };
+            self.plan[i] = Plan { action: a, pilot, steering: sim.applied(i).steering };
         }
     }
 
+    /// After `sim` stepped on the planned commands: the truths, the autopilots'
+    /// trails, and every follower's jerk, steering rate, termination and reward.
+    pub(crate) fn finish_step<L: Real>(&mut self, sim: Lane<'_, L>) -> StepOutcome {
+        sim.truths(&mut self.truth);
+        self.follow_trails(sim);
+        self.score(sim)
+    }
+
     /// The autopilots' trails record where the car in front of each went.
-    fn follow_trails(&mut self) {
+    fn follow_trails<L: Real>(&mut self, sim: Lane<'_, L>) {
         if self.st.trails.is_empty() {
             return;
         }
         for (i, trail) in self.st.trails.iter_mut().enumerate() {
             if let Some(trail) = trail {
-                trail.push(front_of_predecessor(&self.episode.vehicle, &self.truth, |j| self.sim.vehicle(j).lf, i));
+                trail.push(front_of_predecessor(&self.episode.vehicle, &self.truth, |k| sim.vehicle(k).lf, i));
             }
         }
     }
 
     /// Every follower's jerk, steering rate, termination and reward after a step.
-    fn score(&mut self) -> Result<StepOutcome> {
+    fn score<L: Real>(&mut self, sim: Lane<'_, L>) -> StepOutcome {
         let cfg = &self.cfg;
         let dt = cfg.timing.control_dt();
-        let edges = self.sim.scenario().edges;
-        let finite = self.sim.is_finite();
+        let edges = sim.scenario().edges;
+        let finite = sim.is_finite();
         let mut terminated = false;
         for (i, (f, truth)) in self.st.followers.iter_mut().zip(&self.truth).enumerate() {
             let plan = self.plan[i];
-            let steering = self.sim.applied_by(i).steering;
+            let steering = sim.applied(i).steering;
             f.jerk = (truth.accel - f.prev_accel) / dt;
             f.steering_rate = (steering - plan.steering) / dt;
             f.prev_accel = truth.accel;
@@ -389,94 +563,29 @@ impl Task {
                 f.terms.string = s;
             }
         }
-        let truncated = !terminated && self.sim.finished();
+        let truncated = !terminated && sim.finished();
         self.st.done = terminated || truncated;
         let primary = &self.st.followers[self.primary()];
-        Ok(StepOutcome { reward: primary.terms.total(), terminated, truncated, reason: primary.reason, terms: primary.terms })
+        StepOutcome { reward: primary.terms.total(), terminated, truncated, reason: primary.reason, terms: primary.terms }
     }
 
-    /// Writes the primary follower's observation (scaled, clipped, never NaN) into
+    /// Writes follower `i`'s observation in `mode` from `sim` into
     /// `out[..mode.len()]`.
-    pub fn observe(&self, out: &mut [f32]) {
-        self.observe_row(self.primary(), out);
-    }
-
-    /// Writes follower `i`'s observation into `out[..mode.len()]`.
-    pub fn observe_row(&self, i: usize, out: &mut [f32]) {
-        self.observe_as(i, self.cfg.observation, out);
-    }
-
-    /// Writes follower `i`'s privileged (`"full"`) observation into `out[..16]`, whatever the
-    /// configured mode: a centralised critic's view.
-    pub fn observe_full(&self, i: usize, out: &mut [f32]) {
-        self.observe_as(i, ObservationMode::Full, out);
-    }
-
-    fn observe_as(&self, i: usize, mode: ObservationMode, out: &mut [f32]) {
-        let input = self.sim.input_of(i);
+    pub(crate) fn observe_as<L: Real>(&self, sim: Lane<'_, L>, i: usize, mode: ObservationMode, out: &mut [f32]) {
+        let input = sim.input(i);
         let v = values(mode, &self.cfg.spacing, &self.truth[i], &input.meas, &input.est, self.st.followers[i].last_action);
         scale_into(mode, &v, out);
     }
 
-    /// The primary follower's diagnostics of [`INFO_FIELDS`], in order.
-    pub fn info_values(&self) -> [f64; INFO_LEN] {
-        self.info_row(self.primary())
+    /// Writes follower `i`'s observation in the configured mode.
+    pub(crate) fn observe_row<L: Real>(&self, sim: Lane<'_, L>, i: usize, out: &mut [f32]) {
+        self.observe_as(sim, i, self.cfg.observation, out);
     }
 
-    /// Follower `i`'s diagnostics of [`INFO_FIELDS`], in order.
-    pub fn info_row(&self, i: usize) -> [f64; INFO_LEN] {
+    /// Follower `i`'s diagnostics of [`INFO_FIELDS`] from `sim`.
+    pub(crate) fn info_row<L: Real>(&self, sim: Lane<'_, L>, i: usize) -> [f64; INFO_LEN] {
         let f = &self.st.followers[i];
-        info_row(&self.cfg.spacing, &self.truth[i], &self.sim.estimates_of(i), self.sim.applied_by(i), f.jerk, f.steering_rate, f.reason)
-    }
-
-    /// The road from `behind` metres behind the leader to `ahead` metres ahead, from the
-    /// scenario's own geometry (for drawing).
-    pub fn road_outline(&self, behind: f64, ahead: f64) -> RoadOutline {
-        let e = &self.episode;
-        self.sim.scenario().road_outline(&e.road, e.trajectory.corridor, self.sim.state().leader.s, behind, ahead)
-    }
-
-    /// A copy of the full state, to branch rollouts.
-    pub fn state(&self) -> TaskState {
-        TaskState { sim: self.sim.state().clone(), episode: self.st.clone() }
-    }
-
-    /// Restores a state taken from a task with the same configuration.
-    pub fn set_state(&mut self, mut st: TaskState) -> Result<()> {
-        if let LeaderModel::Recorded(r) = &mut st.sim.scenario.leader {
-            let set = self.trajectories.as_ref().ok_or_else(|| Error::State("the state replays a recorded leader, but this env has no trajectories".into()))?;
-            r.attach(set)?;
-        }
-        let n = self.len();
-        if st.episode.followers.len() != n || st.sim.followers.len() != n {
-            return Err(Error::State(format!("the state is of {} followers, this env has {n}", st.episode.followers.len())));
-        }
-        if st.episode.followers.iter().zip(&self.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_))))
-            || st.episode.trails.len() != self.st.trails.len()
-            || st.episode.trails.iter().zip(&self.st.trails).any(|(a, b)| a.is_some() != b.is_some())
-        {
-            return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index, controller or steering)".into()));
-        }
-        let draw = Draw::new(&self.cfg, st.episode.seed);
-        if draw.episode == self.episode && (0..n).all(|i| draw.followers[i].vehicle == *self.sim.vehicle(i)) {
-            self.sim.set_state(st.sim)?;
-        } else {
-            // Another episode's draw of the randomised parameters; nothing changes on an error.
-            let starts: Vec<VehicleState> = st.sim.followers.iter().map(|f| f.vehicle).collect();
-            let mut sim = Sim::new(&draw.episode.sim_params(), &draw.followers, &starts, st.sim.scenario.clone(), 0)?;
-            sim.set_state(st.sim)?;
-            self.sim = sim;
-            self.episode = draw.episode;
-        }
-        self.params = draw.params;
-        self.st = st.episode;
-        self.sim.truths(&mut self.truth);
-        Ok(())
-    }
-
-    /// Follower `i`'s parameters in the episode running (for the recorded replay).
-    pub(crate) fn follower_params(&self, i: usize) -> FollowerParams {
-        FollowerParams { vehicle: *self.sim.vehicle(i), sensors: self.episode.sensors, actuators: self.episode.actuators }
+        info_row(&self.cfg.spacing, &self.truth[i], &sim.estimates(i), sim.applied(i), f.jerk, f.steering_rate, f.reason)
     }
 }
 

@@ -1,0 +1,223 @@
+//! One env of a [`Sim`], read on its own: a lane's view of the cars (its followers' inputs,
+//! estimates and commands, its exact truths, its restorable state), the same functions whether
+//! the sim holds one env or a lane group of a batch.
+
+use crate::control::smc::ControllerInput;
+use crate::leader::{LeaderKinematics, LeaderModel, LeaderState, Scenario};
+use crate::model::lanes::Real;
+use crate::model::pose::Pose;
+use crate::model::relative::{PairMotion, geometry_between, rates};
+use crate::model::vehicle::{Command, VehicleParams, VehicleState};
+use crate::sensing::observer::Estimates;
+use crate::sensing::v2v::V2vLink;
+use crate::sim::{Env, FollowerState, Sim, SimParams, SimState, Truth};
+
+/// Lane `j` of a sim: one env's leader and followers.
+#[derive(Debug, Clone, Copy)]
+pub struct Lane<'a, L: Real> {
+    pub(super) sim: &'a Sim<L>,
+    pub(super) j: usize,
+}
+
+impl<'a, L: Real> Lane<'a, L> {
+    /// The env's own parts.
+    fn env(&self) -> &'a Env {
+        &self.sim.envs[self.j]
+    }
+
+    /// Number of followers.
+    #[allow(clippy::len_without_is_empty)] // a platoon, never empty
+    pub fn len(&self) -> usize {
+        self.sim.len()
+    }
+
+    /// The car of follower `i`.
+    pub fn vehicle(&self, i: usize) -> &'a VehicleParams {
+        &self.env().models[i].params
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &'a Scenario {
+        &self.env().scenario
+    }
+
+    /// Its sections of the configuration.
+    pub fn params(&self) -> &'a SimParams {
+        &self.env().p
+    }
+
+    /// The leader's state.
+    pub fn leader(&self) -> LeaderState {
+        self.env().leader
+    }
+
+    /// Time [s].
+    pub fn time(&self) -> f64 {
+        self.env().step as f64 * self.sim.dt
+    }
+
+    /// Whether the scenario has run its duration.
+    pub fn finished(&self) -> bool {
+        self.time() >= self.env().scenario.duration - 0.5 * self.sim.dt
+    }
+
+    /// The command follower `i` holds (after saturation).
+    pub fn command(&self, i: usize) -> Command {
+        self.sim.rows[i].command.lane(self.j)
+    }
+
+    /// What follower `i`'s actuators apply to its plant now (the command itself while
+    /// they are ideal).
+    pub fn applied(&self, i: usize) -> Command {
+        let r = &self.sim.rows[i];
+        if L::mask_lane(r.ideal_actuators, self.j) { r.command.lane(self.j) } else { r.lag.lane(self.j) }
+    }
+
+    /// What follower `i`'s controller may read: its sensors, observers and V2V.
+    pub fn input(&self, i: usize) -> ControllerInput {
+        let meas = self.sim.rows[i].held.lane(self.j);
+        ControllerInput { meas, est: self.estimates(i), predecessor_accel: self.env().v2v[i].as_ref().map(V2vLink::received) }
+    }
+
+    /// Follower `i`'s observers' estimates.
+    pub fn estimates(&self, i: usize) -> Estimates {
+        let r = &self.sim.rows[i];
+        let [dxr, dyr, psi_r] = r.observers.lane(self.j);
+        let m = r.held.lane(self.j);
+        Estimates {
+            dxr_dot: dxr.v_hat(),
+            dyr_dot: dyr.v_hat(),
+            psi_r_dot: psi_r.v_hat(),
+            yaw_rate_leader: psi_r.v_hat() + m.rs,
+            heading_leader: m.psi_r + m.psi_s,
+            converged: [dxr.converged(), dyr.converged(), psi_r.converged()],
+        }
+    }
+
+    /// Whether the plant's state is finite.
+    pub fn is_finite(&self) -> bool {
+        self.sim.rows.iter().all(|r| r.vehicle.lane(self.j).is_finite()) && self.env().leader.is_finite()
+    }
+
+    /// A copy of the full state, to branch rollouts.
+    pub fn state(&self) -> SimState {
+        let env = self.env();
+        let followers = self
+            .sim
+            .rows
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                let held = r.held.lane(self.j);
+                let mut actuators = env.actuators[i].clone();
+                actuators.applied = r.lag.lane(self.j);
+                FollowerState {
+                    vehicle: r.vehicle.lane(self.j),
+                    observers: env.observers[i].with_state(r.observers.lane(self.j), &held),
+                    sensors: env.sensors[i].with_last(held),
+                    command: r.command.lane(self.j),
+                    actuators,
+                    v2v: env.v2v[i].clone(),
+                }
+            })
+            .collect();
+        SimState { scenario: env.scenario.clone(), step: env.step, leader: env.leader, followers }
+    }
+
+    /// The leader's motion now.
+    pub(super) fn kinematics(&self) -> LeaderKinematics {
+        // Between control periods the env's heading is its exact one at the leader's distance.
+        let (env, t) = (self.env(), self.time());
+        match (&env.scenario.leader, self.sim.leaders.speed_at(self.j, t)) {
+            (LeaderModel::Scripted(path), Some((v, a))) => path.kinematics_of(v, a, &env.heading),
+            (leader, _) => leader.kinematics_at(t, &env.heading),
+        }
+    }
+
+    /// Follower `i`'s derivative under its applied command.
+    pub(super) fn derivative(&self, i: usize) -> VehicleState {
+        let f = self.sim.rows[i].vehicle.lane(self.j);
+        self.env().models[i].derivative(&f, f.psi.sin_cos(), &self.applied(i))
+    }
+
+    /// The plant's exact state now of every follower (`out[i]`) and its predecessor.
+    pub fn truths(&self, out: &mut [Truth]) {
+        let env = self.env();
+        let k0 = self.kinematics();
+        let time = self.time();
+        // Scripted roads behind the first follower: the station of the car in front's front
+        // axle along the leader's path, and that front axle.
+        let (mut station, mut front) = (0.0, (0.0, 0.0));
+        let n = self.sim.len();
+        // Each car's exact trigonometry and derivative, once (the car in front's carried over).
+        let mut ahead: Option<(VehicleState, VehicleState, (f64, f64))> = None;
+        for i in 0..out.len().min(n) {
+            let f = self.sim.rows[i].vehicle.lane(self.j);
+            let p = &env.models[i].params;
+            let (l, k, lr) = match ahead {
+                None => (env.leader, k0, env.p.leader.lr),
+                Some((v, dv, (sin_psi, cos_psi))) => {
+                    let d = out[i - 1].accel;
+                    let road = out[i - 1].road_heading;
+                    let k = LeaderKinematics { v: v.vx, accel: d, psi: v.psi, sin_psi, cos_psi, yaw_rate: v.r, yaw_accel: dv.r, psi_lane: v.psi - road, lateral_speed: v.vy };
+                    (LeaderState { x: v.x, y: v.y, ..Default::default() }, k, env.models[i - 1].params.lr)
+                }
+            };
+            let trig = f.psi.sin_cos();
+            let pose = Pose { x: f.x, y: f.y, psi: f.psi, sin: trig.0, cos: trig.1 };
+            let rel = geometry_between(&pose, p.lf, &Pose { x: l.x, y: l.y, psi: k.psi, sin: k.sin_psi, cos: k.cos_psi }, lr);
+            let motion = PairMotion { vxl: k.v, rl: k.yaw_rate, vxl_dot: k.accel, rl_dot: k.yaw_accel, vxs: f.vx, vys: f.vy, rs: f.r, vyl: k.lateral_speed };
+            let d = env.models[i].derivative(&f, trig, &self.applied(i));
+            ahead = Some((f, d, trig));
+            let (road_lateral, road_lateral_leader, road_heading) = match &env.scenario.leader {
+                // The pair: across the road, the follower sits where the leader does plus `dyr`
+                // (to the angles' first order: off by `gap psi_lane` while the leader changes
+                // lanes; kept, as the pair's numbers are the paper's).
+                LeaderModel::Scripted(_) if n == 1 => {
+                    let lateral = env.scenario.leader_lateral + l.lane_offset + rel.dyr;
+                    (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
+                }
+                // A string, along the road: each front axle's offset across the road from the car
+                // in front's (the leader's CG for the first) at the road's heading at their
+                // midpoint's station, exact on straight roads whatever the cars' headings (and
+                // to the chord's second order on curves); the stations step back by each car's
+                // `dxr`.
+                LeaderModel::Scripted(path) => {
+                    let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = path.heading.at(s); h.psi - h.psi_lane };
+                    let (behind, ahead, ahead_lateral) = if i == 0 {
+                        station = l.s;
+                        (l.s - env.p.leader.lr + rel.dxr, (l.x, l.y), env.scenario.leader_lateral + l.lane_offset)
+                    } else {
+                        let q = &env.models[i - 1].params;
+                        (station - (q.lf + q.lr) + rel.dxr, front, out[i - 1].road_lateral)
+                    };
+                    let (sin, cos) = road(0.5 * (behind + station)).sin_cos();
+                    let me = (f.x + p.lf * trig.1, f.y + p.lf * trig.0);
+                    let lateral = ahead_lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos;
+                    station = behind;
+                    front = me;
+                    (lateral, ahead_lateral, road(behind))
+                }
+                LeaderModel::Recorded(r) => {
+                    let (sin, cos) = trig;
+                    let pos = r.road((f.x + p.lf * cos, f.y + p.lf * sin), time);
+                    let lateral_leader = if i == 0 { pos.lateral_leader } else { out[i - 1].road_lateral };
+                    (pos.lateral, lateral_leader, pos.heading)
+                }
+            };
+            out[i] = Truth {
+                t: time,
+                follower: f,
+                leader: l,
+                leader_kin: k,
+                rel,
+                rates: rates(&rel, &motion, &VehicleParams { lf: p.lf, lr, ..*p }),
+                accel: d.vx,
+                lateral_accel: d.vy + f.vx * f.r,
+                road_lateral,
+                road_lateral_leader,
+                road_heading,
+            };
+        }
+    }
+}
