@@ -1,6 +1,7 @@
 //! Control-step throughput at the default rates (control 100 Hz, physics 1 kHz: 10 RK4
 //! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024;
-//! and one pair under each robustness option, whose cost the default path must not pay; and
+//! and one pair and a batch of 1024 under each robustness option, whose cost the default path
+//! must not pay; and
 //! platoons of 8 followers, alone and 128 of them (1024 vehicles, as the pair batch of 1024),
 //! counted in vehicle-steps.
 //!
@@ -70,15 +71,19 @@ fn single(c: &mut Criterion) {
 
 fn batch(c: &mut Criterion) {
     let mut g = c.benchmark_group("batch");
-    for n in [64usize, 1024] {
+    // The default at two sizes, then every option at 1024 (in SIMD lanes, what has no lane form
+    // runs lane by lane: the options' cost in the batch).
+    let mut cases: Vec<(String, Config, usize)> = vec![("step_64".into(), cfg(), 64), ("step_1024".into(), cfg(), 1024)];
+    cases.extend(variants().into_iter().skip(1).map(|(name, c)| (name.replace("task_step", "step_1024"), c, 1024)));
+    for (name, cfg, n) in cases {
         let seeds: Vec<u64> = (0..n as u64).collect();
-        let mut b = Batch::uniform(&cfg(), &seeds, 0).unwrap();
+        let mut b = Batch::uniform(&cfg, &seeds, 0).unwrap();
         let mut buf = BatchBuffers::for_batch(&b);
         let actions: Vec<f64> = ACTION.iter().copied().cycle().take(2 * n).collect();
         let mut reset = vec![false; n];
         let mut reset_seeds = seeds.clone();
         g.throughput(Throughput::Elements(n as u64));
-        g.bench_function(format!("step_{n}"), |bench| {
+        g.bench_function(name, |bench| {
             bench.iter(|| {
                 b.step_or_reset(black_box(&actions), &reset, &reset_seeds, buf.out()).unwrap();
                 for (i, r) in reset.iter_mut().enumerate() {
