@@ -123,7 +123,9 @@ def test_benchmark_script_runs() -> None:
 
 def test_make_policy_rejects_unknown_names_and_missing_models() -> None:
     env = gym.make("carfollow/LaneChange-v0")
-    with pytest.raises(carfollow.ConfigError, match="allowed: smc, idm, pd, random"):
-        carfollow.make_policy("mpc", env)
+    with pytest.raises(carfollow.ConfigError, match="allowed: smc, idm, pd, mpc, mpc_lag, random"):
+        carfollow.make_policy("lqr", env)
+    with pytest.raises(carfollow.ConfigError, match="'lqr'"):
+        carfollow.make_policy("lqr+safety", env)
     with pytest.raises(carfollow.ConfigError, match="no model"):
         carfollow.make_policy("missing.zip", env)

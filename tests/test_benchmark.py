@@ -55,8 +55,9 @@ def test_the_suite_names_every_condition_and_is_versioned() -> None:
         benchmark.episodes(3, "carfollow/Ring-v0")
     with pytest.raises(carfollow.ConfigError, match="unknown conditions"):
         benchmark.run({"smc": ["smc"]}, ["nominal", "fog"], 1, progress=False)
-    with pytest.raises(carfollow.ConfigError, match="allowed: smc, idm, pd, random"):
-        benchmark.parse_policies(["mpc"])
+    with pytest.raises(carfollow.ConfigError, match="allowed: smc, idm, pd, mpc, mpc_lag, random"):
+        benchmark.parse_policies(["lqr"])
+    assert benchmark.parse_policies(["mpc", "smc+safety"]) == {"mpc": ["mpc"], "smc+safety": ["smc+safety"]}
     with pytest.raises(carfollow.ConfigError, match="no model matches"):
         benchmark.parse_policies(["ppo=nowhere/*/model.zip"])
 

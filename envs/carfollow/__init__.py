@@ -5,6 +5,7 @@ Importing the package registers ``carfollow/LaneChange-v0``, ``carfollow/StopAnd
 ``carfollow/Platoon-v0``.
 """
 
+from carfollow import wrappers
 from carfollow._core import (
     INFO_FIELDS,
     PARAM_FIELDS,
@@ -21,7 +22,7 @@ from carfollow._core import (
 from carfollow.env import CarFollowEnv, make
 from carfollow.errors import ActionError, CarfollowError, ConfigError, ShapeError, StateError
 from carfollow.platoon import PlatoonEnv, PlatoonParallelEnv, platoon_env
-from carfollow.policies import HeadwayPDPolicy, IDMPolicy, RandomPolicy, SlidingModePolicy, make_policy
+from carfollow.policies import HeadwayPDPolicy, IDMPolicy, MPCPolicy, RandomPolicy, SlidingModePolicy, make_policy
 from carfollow.registration import ENV_IDS, register_envs
 from carfollow.vector import CarFollowVectorEnv
 
@@ -56,6 +57,7 @@ __all__ = [
     "PlatoonEnv",
     "PlatoonParallelEnv",
     "IDMPolicy",
+    "MPCPolicy",
     "RandomPolicy",
     "ShapeError",
     "SlidingModePolicy",
@@ -68,4 +70,5 @@ __all__ = [
     "platoon_env",
     "register_envs",
     "validate_config",
+    "wrappers",
 ]

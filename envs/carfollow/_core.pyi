@@ -8,6 +8,7 @@ import numpy.typing as npt
 
 __all__ = [
     "CONTROLLER_STATE_LEN",
+    "MPC_STATE_LEN",
     "INFO_FIELDS",
     "OBS_BOUND",
     "PARAM_FIELDS",
@@ -25,7 +26,9 @@ __all__ = [
     "ClassicalController",
     "CoreBatch",
     "CoreEnv",
+    "MpcController",
     "ReferenceController",
+    "SafetyFilter",
     "TrajectorySet",
     "default_config",
     "features",
@@ -44,6 +47,7 @@ TERMINATION_REASONS: list[str]
 SCENARIOS: list[str]
 OBS_BOUND: float
 CONTROLLER_STATE_LEN: int
+MPC_STATE_LEN: int
 AUTOPILOTS: list[str]
 MAX_FOLLOWERS: int
 FRONT_OVERHANG: float
@@ -162,6 +166,28 @@ class ReferenceController:
         episode_start: npt.NDArray[np.bool_],
         trace: npt.NDArray[np.float64] | None = None,
     ) -> npt.NDArray[np.float32]: ...
+
+@final
+class MpcController:
+    def __new__(cls, config: dict[str, Any] | None = None, params: dict[str, Any] | None = None) -> MpcController: ...
+    @property
+    def params(self) -> dict[str, Any]: ...
+    def act(
+        self,
+        obs: npt.NDArray[np.float32],
+        state: npt.NDArray[np.float64],
+        episode_start: npt.NDArray[np.bool_],
+        stats: npt.NDArray[np.float64] | None = None,
+    ) -> npt.NDArray[np.float32]: ...
+
+@final
+class SafetyFilter:
+    def __new__(cls, config: dict[str, Any] | None = None, params: dict[str, Any] | None = None) -> SafetyFilter: ...
+    @property
+    def params(self) -> dict[str, Any]: ...
+    def filter(
+        self, obs: npt.NDArray[np.float32], actions: npt.NDArray[np.float32]
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_], npt.NDArray[np.float64]]: ...
 
 @final
 class ClassicalController:

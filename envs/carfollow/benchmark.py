@@ -36,7 +36,7 @@ from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
 from carfollow.evaluation import RECORDED, SEED0
 from carfollow.metrics import iqm, score, summarize
-from carfollow.policies import POLICIES, is_model
+from carfollow.policies import POLICIES, SAFETY_SUFFIX, is_model
 from carfollow.registration import env_sections
 
 __all__ = [
@@ -75,13 +75,16 @@ def episodes(n: int, env_id: str = DEFAULT_ENV) -> tuple[list[str], list[int], d
 
 
 def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
-    """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``random``,
+    """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``mpc``, ``mpc_lag``,
+    ``random``,
     ``recorded`` (the trajectory file's own follower, on recorded leaders), a saved model
     (SB3's ``PATH.zip``, RLlib's ``PATH.rllib``; labelled by its directory), or ``LABEL=GLOB``
     for several runs of one policy (e.g. ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the
-    shell leaves the glob to us)."""
+    shell leaves the glob to us); any of them with ``+safety`` appended, behind the safety filter."""
     out: dict[str, list[str]] = {}
-    for spec in specs:
+    for given in specs:
+        # SPEC+safety: that policy behind the safety filter, labelled so.
+        spec, filtered = given.removesuffix(SAFETY_SUFFIX), given.endswith(SAFETY_SUFFIX)
         label, sep, pattern = spec.partition("=")
         if sep:
             runs = sorted(glob.glob(pattern))
@@ -97,6 +100,8 @@ def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
                 f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, {RECORDED}, a path to a saved model "
                 "(.zip or .rllib), or LABEL=GLOB"
             )
+        if filtered:
+            label, runs = label + SAFETY_SUFFIX, [r + SAFETY_SUFFIX for r in runs]
         if label in out:
             raise ConfigError(f"policy label {label!r} given twice")
         out[label] = runs

@@ -13,8 +13,10 @@ from carfollow.errors import ConfigError, ShapeError
 __all__ = [
     "HeadwayPDPolicy",
     "IDMPolicy",
+    "MPCPolicy",
     "POLICIES",
     "RandomPolicy",
+    "SafetyFilteredPolicy",
     "SlidingModePolicy",
     "TRACE_FIELDS",
     "env_config",
@@ -36,6 +38,24 @@ def _as_batch(observation: Any) -> tuple[np.ndarray, bool]:
     if batch.ndim != 2:
         raise ShapeError(f"observation has shape {np.shape(observation)}, expected (d,) or (n, d)")
     return batch, single
+
+
+def _rows_state(
+    state: Any, kept: np.ndarray | None, episode_start: Any, n: int, width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A stateful controller's ``(n, width)`` state for a call (``state`` if given, else the one
+    ``kept`` inside the policy if it fits, else fresh rows) and the rows to reset."""
+    if state is not None:
+        st = np.array(state, dtype=np.float64, order="C", copy=True)
+        fresh = np.zeros(n, bool)
+    elif kept is not None and kept.shape[0] == n:
+        st, fresh = kept, np.zeros(n, bool)
+    else:
+        st, fresh = np.zeros((n, width), np.float64), np.ones(n, bool)
+    if st.shape != (n, width):
+        raise ShapeError(f"state has shape {st.shape}, expected ({n}, {width})")
+    starts = fresh if episode_start is None else fresh | np.asarray(episode_start, dtype=bool).reshape(n)
+    return st, np.ascontiguousarray(starts)
 
 
 def env_config(env: Any) -> dict[str, Any]:
@@ -100,20 +120,105 @@ class SlidingModePolicy:
         for SB3 compatibility and has no effect."""
         obs, single = _as_batch(observation)
         n = obs.shape[0]
-        if state is not None:
-            st = np.array(state, dtype=np.float64, order="C", copy=True)
-            fresh = np.zeros(n, bool)
-        elif self._state is not None and self._state.shape[0] == n:
-            st, fresh = self._state, np.zeros(n, bool)
-        else:
-            st, fresh = np.zeros((n, _core.CONTROLLER_STATE_LEN), np.float64), np.ones(n, bool)
-        if st.shape != (n, _core.CONTROLLER_STATE_LEN):
-            raise ShapeError(f"state has shape {st.shape}, expected ({n}, {_core.CONTROLLER_STATE_LEN})")
-        starts = fresh if episode_start is None else fresh | np.asarray(episode_start, dtype=bool).reshape(n)
+        st, starts = _rows_state(state, self._state, episode_start, n, _core.CONTROLLER_STATE_LEN)
         trace = np.zeros((n, len(TRACE_FIELDS)), np.float64)
-        actions = self._ctl.act(obs, st, np.ascontiguousarray(starts), trace)
+        actions = self._ctl.act(obs, st, starts, trace)
         self._state, self.last_trace = st, trace
         return (actions[0] if single else actions), st.copy()
+
+
+class MPCPolicy:
+    """The linear time-varying model predictive controller, in Rust (Clarabel's QP solver),
+    acting on the ``"estimated"`` observation the reference reads: spacing error, closing speed,
+    lateral offset and relative heading over a horizon of ``params["horizon"]`` steps, within
+    the comfort, jerk, steering, friction and minimum-gap / time-to-collision constraints
+    (``params`` overrides them; ``MPCPolicy(env).params`` lists every one with its default).
+    ``model_lag=True`` adds the believed first-order lag of the acceleration (``params["lag"]``,
+    0.3 s by default) to its model.
+
+    Stateful like :class:`SlidingModePolicy` (the last inputs, for the rate limits; the lagged
+    acceleration it estimates), with the same ``predict`` convention. The rows of a batch are
+    solved in parallel. ``last_stats`` holds, per row of the last call, the solve's wall time
+    [s], whether the QP was solved (1), the fallback braked (0) or the plan was held between
+    solves (-1, ``params["every"]``), and the gap constraints' slack [m].
+    """
+
+    def __init__(self, env: Any, params: dict[str, Any] | None = None, model_lag: bool | None = None) -> None:
+        cfg = env_config(env)
+        if cfg["observation"] != "estimated":
+            raise ConfigError(
+                f"MPCPolicy acts on the 'estimated' observation; this env observes {cfg['observation']!r}"
+            )
+        merged = dict(params or {})
+        if model_lag is not None:
+            merged["model_lag"] = model_lag
+        self._ctl = _core.MpcController(cfg, merged)
+        #: The effective MPC parameters.
+        self.params: dict[str, Any] = self._ctl.params
+        self._state: np.ndarray | None = None
+        self.last_stats: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forgets the internal state: the next call starts fresh episodes."""
+        self._state = None
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Actions for one observation or a batch; returns ``(actions, state)`` (see
+        :class:`SlidingModePolicy`)."""
+        obs, single = _as_batch(observation)
+        n = obs.shape[0]
+        st, starts = _rows_state(state, self._state, episode_start, n, _core.MPC_STATE_LEN)
+        stats = np.zeros((n, 3), np.float64)
+        actions = self._ctl.act(obs, st, starts, stats)
+        self._state, self.last_stats = st, stats
+        return (actions[0] if single else actions), st.copy()
+
+
+class _LaggedMPC(MPCPolicy):
+    """:class:`MPCPolicy` with the actuator lag in its model (the ``mpc_lag`` spec)."""
+
+    def __init__(self, env: Any, params: dict[str, Any] | None = None) -> None:
+        super().__init__(env, params, model_lag=True)
+
+
+class SafetyFilteredPolicy:
+    """Any policy with the control-barrier safety filter on its actions (the ``"SPEC+safety"``
+    spec; :class:`carfollow.wrappers.SafetyFilter` is the same filter as an env wrapper): the
+    torque lowered as little as the barrier on the gap needs, the steering unchanged.
+    ``last_active`` says, per row of the last call, whether the filter changed the action."""
+
+    def __init__(self, policy: Any, env: Any, params: dict[str, Any] | None = None) -> None:
+        self.policy = policy
+        self._filter = _core.SafetyFilter(env_config(env), params)
+        self.last_active: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Resets the filtered policy (the filter keeps no state)."""
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):
+            reset()
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """The policy's actions for ``observation``, filtered; and the policy's state."""
+        actions, state = self.policy.predict(
+            observation, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        obs, single = _as_batch(observation)
+        batch = np.ascontiguousarray(np.asarray(actions, np.float32).reshape(obs.shape[0], 2))
+        filtered, self.last_active, _ = self._filter.filter(obs, batch)
+        return (filtered[0] if single else filtered), state
 
 
 class _Stateless:
@@ -173,16 +278,25 @@ class RandomPolicy(_Stateless):
 
 
 #: Policy names for :func:`make_policy`, besides paths to saved models.
-POLICIES = {"smc": SlidingModePolicy, "idm": IDMPolicy, "pd": HeadwayPDPolicy, "random": RandomPolicy}
+POLICIES = {
+    "smc": SlidingModePolicy,
+    "idm": IDMPolicy,
+    "pd": HeadwayPDPolicy,
+    "mpc": MPCPolicy,
+    "mpc_lag": _LaggedMPC,
+    "random": RandomPolicy,
+}
 #: Saved models: stable-baselines3's zip files (``baselines/train.py``) and RLlib modules
 #: (``baselines/train_rllib.py``, ``carfollow.rllib.save``), each with a ``model.json`` sidecar.
 SB3_SUFFIX, RLLIB_SUFFIX = ".zip", ".rllib"
+#: Appended to any policy spec: the policy behind the safety filter.
+SAFETY_SUFFIX = "+safety"
 MODEL_SUFFIXES = (SB3_SUFFIX, RLLIB_SUFFIX)
 
 
 def is_model(spec: str) -> bool:
-    """Whether a policy spec is a path to a saved model (by its suffix)."""
-    return spec.rstrip("/").endswith(MODEL_SUFFIXES)
+    """Whether a policy spec is a path to a saved model (by its suffix), filtered or not."""
+    return spec.removesuffix(SAFETY_SUFFIX).rstrip("/").endswith(MODEL_SUFFIXES)
 
 
 def model_env_kwargs(spec: str) -> dict[str, Any]:
@@ -193,7 +307,7 @@ def model_env_kwargs(spec: str) -> dict[str, Any]:
 
     if not is_model(spec):
         return {}
-    sidecar = Path(spec.rstrip("/")).with_suffix(".json")
+    sidecar = Path(spec.removesuffix(SAFETY_SUFFIX).rstrip("/")).with_suffix(".json")
     if sidecar.exists():
         kwargs: dict[str, Any] = json.loads(sidecar.read_text()).get("env_kwargs", {})
         return kwargs
@@ -231,8 +345,11 @@ def load_model(path: str) -> Any:
 
 
 def make_policy(spec: str, env: Any, seed: int = 0) -> Any:
-    """``"smc"``, ``"idm"``, ``"pd"``, ``"random"`` or a path to a saved model (SB3's ``.zip``,
-    RLlib's ``.rllib``), for ``env``."""
+    """``"smc"``, ``"idm"``, ``"pd"``, ``"mpc"``, ``"mpc_lag"``, ``"random"`` or a path to a saved
+    model (SB3's ``.zip``, RLlib's ``.rllib``), for ``env``; any of them with ``"+safety"``
+    appended behind the safety filter (:class:`SafetyFilteredPolicy`)."""
+    if spec.endswith(SAFETY_SUFFIX):
+        return SafetyFilteredPolicy(make_policy(spec.removesuffix(SAFETY_SUFFIX), env, seed), env)
     if spec in POLICIES:
         return RandomPolicy(env, seed) if spec == "random" else POLICIES[spec](env)
     if is_model(spec):

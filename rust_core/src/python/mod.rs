@@ -9,10 +9,12 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
 use pythonize::{Depythonizer, pythonize};
 
+mod controllers;
+
 use self::errors::IntoPy;
 use crate::batch::{Batch, BatchOut, TERMS_LEN};
 use crate::task::config::{Config, deserialize};
-use crate::control::smc::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
+use crate::control::smc::{CONTROLLER_STATE_LEN, ControllerTrace};
 use crate::error::Error;
 use crate::paper::check;
 use crate::task::randomize::EpisodeParams;
@@ -21,8 +23,7 @@ use crate::model::vehicle::VehicleParams;
 use std::sync::Arc;
 use crate::task::reward::RewardTerms;
 use crate::leader::scenario::ScenarioName;
-use crate::task::observation::{self, OBS_BOUND, OBS_MAX, ObservationMode};
-use crate::task::action::command_to_action;
+use crate::task::observation::{OBS_BOUND, OBS_MAX, ObservationMode};
 use crate::task::info::{INFO_FIELDS, INFO_LEN};
 use crate::task::record::{Driven, Record, Replay, run_to_end};
 use crate::task::{Task, TaskState};
@@ -30,23 +31,23 @@ use crate::task::termination::TerminationReason;
 
 /// A configuration from an optional dict (missing keys take their defaults), read but not yet
 /// validated: what is made from it validates it, once.
-fn config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+pub(crate) fn config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(Config::default()) };
     deserialize(&mut Depythonizer::from_object(obj)).py()
 }
 
 /// A configuration from an optional dict, validated.
-fn valid_config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+pub(crate) fn valid_config_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
     let cfg = config_from(obj)?;
     cfg.validate().py()?;
     Ok(cfg)
 }
 
-fn to_python<'py, T: serde::Serialize>(py: Python<'py>, v: &T) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn to_python<'py, T: serde::Serialize>(py: Python<'py>, v: &T) -> PyResult<Bound<'py, PyAny>> {
     pythonize(py, v).map_err(|e| PyErr::new::<pyo3::exceptions::PyRuntimeError, _>(e.to_string()))
 }
 
-fn from_python<T: serde::de::DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
+pub(crate) fn from_python<T: serde::de::DeserializeOwned>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<T> {
     deserialize(&mut Depythonizer::from_object(obj))
         .map_err(|e| match e {
             Error::Parse { path, reason } => Error::Parse { path: format!("{what}.{path}"), reason },
@@ -389,7 +390,7 @@ impl<'py> Outputs<'py> {
     }
 }
 
-fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(a: &'a numpy::PyReadonlyArray<'_, T, D>, name: &str) -> PyResult<&'a [T]> {
+pub(crate) fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(a: &'a numpy::PyReadonlyArray<'_, T, D>, name: &str) -> PyResult<&'a [T]> {
     a.as_slice().map_err(|_| errors::shape(format!("{name} must be a C-contiguous array")))
 }
 
@@ -503,125 +504,6 @@ impl CoreBatch {
     }
 }
 
-/// The reference sliding-mode controller acting on batches of `"estimated"` observations.
-/// Stateless itself: the per-env controller state travels in an `(n, CONTROLLER_STATE_LEN)`
-/// float64 array.
-#[pyclass(module = "carfollow._core")]
-struct ReferenceController {
-    cfg: Config,
-    template: SlidingModeController,
-}
-
-#[pymethods]
-impl ReferenceController {
-    #[new]
-    #[pyo3(signature = (config = None))]
-    fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        let cfg = valid_config_from(config)?;
-        if cfg.observation != ObservationMode::Estimated {
-            return Err(errors::to_py(crate::error::inconsistent(
-                "",
-                "observation",
-                format!("the reference controller acts on the \"estimated\" observation, not {:?}", cfg.observation),
-            )));
-        }
-        let template = SlidingModeController::from_valid(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt());
-        Ok(Self { cfg, template })
-    }
-
-    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32; updates `state`
-    /// `(n, CONTROLLER_STATE_LEN)` in place, first resetting the rows where `episode_start` is
-    /// set. If `trace` (an `(n, len(TRACE_FIELDS))` float64 array) is given, it receives the
-    /// controller's internal signals, in `TRACE_FIELDS` order.
-    #[pyo3(signature = (obs, state, episode_start, trace = None))]
-    fn act<'py>(
-        &self,
-        py: Python<'py>,
-        obs: PyReadonlyArray2<'py, f32>,
-        state: &Bound<'py, PyArray2<f64>>,
-        episode_start: PyReadonlyArray1<'py, bool>,
-        trace: Option<&Bound<'py, PyArray2<f64>>>,
-    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let n = obs.shape()[0];
-        let d = obs.shape()[1];
-        for (field, got, expected) in [("observation columns", d, OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], CONTROLLER_STATE_LEN), ("episode_start", episode_start.len(), n)] {
-            if got != expected {
-                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
-            }
-        }
-        let o = contiguous(&obs, "obs")?;
-        let starts = contiguous(&episode_start, "episode_start")?;
-        let k_tr = ControllerTrace::NAMES.len();
-        if let Some(tr) = trace
-            && (tr.shape() != [n, k_tr] || !tr.is_c_contiguous())
-        {
-            return Err(errors::shape(format!("trace must be a C-contiguous ({n}, {k_tr}) array")));
-        }
-        let mut st = state.readwrite();
-        let st = st.as_slice_mut().map_err(|_| errors::shape("state must be a C-contiguous array".into()))?;
-        let mut tr = trace.map(|t| t.readwrite());
-        let mut actions = vec![0f32; 2 * n];
-        for i in 0..n {
-            let input = observation::decode_estimated(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
-            let mut ctl = self.template;
-            let k = CONTROLLER_STATE_LEN;
-            let row = &mut st[k * i..k * (i + 1)];
-            if !starts[i] {
-                ctl.set_state(ControllerState::from_array(row.try_into().expect("row length")));
-            }
-            let a = command_to_action(ctl.step(&input), &self.cfg.vehicle);
-            row.copy_from_slice(&ctl.state().to_array());
-            if let Some(tr) = tr.as_mut() {
-                let out = tr.as_slice_mut().expect("checked contiguous");
-                out[k_tr * i..k_tr * (i + 1)].copy_from_slice(&ctl.trace().values());
-            }
-            actions[2 * i] = a[0] as f32;
-            actions[2 * i + 1] = a[1] as f32;
-        }
-        PyArray1::from_vec(py, actions).reshape([n, 2])
-    }
-}
-
-/// A classical baseline (`"idm"` or `"pd"`, both with pure-pursuit steering) acting on the
-/// sensor entries of any observation mode. Stateless.
-#[pyclass(module = "carfollow._core")]
-struct ClassicalController {
-    cfg: Config,
-    ctl: crate::control::classical::ClassicalController,
-}
-
-#[pymethods]
-impl ClassicalController {
-    #[new]
-    #[pyo3(signature = (kind, config = None, params = None))]
-    fn new(kind: &str, config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        use crate::control::classical::{HeadwayPdParams, IdmParams, Longitudinal};
-        let cfg = config_from(config)?;
-        let params = params.filter(|p| !p.is_none());
-        let law = match kind {
-            "idm" => Longitudinal::Idm(params.map(|p| from_python::<IdmParams>(p, "idm")).transpose()?.unwrap_or_default()),
-            "pd" => Longitudinal::HeadwayPd(params.map(|p| from_python::<HeadwayPdParams>(p, "pd")).transpose()?.unwrap_or_default(), cfg.spacing),
-            _ => return Err(errors::to_py(crate::error::inconsistent("", "kind", format!("unknown baseline {kind:?}; allowed: idm, pd")))),
-        };
-        law.validate().py()?;
-        Ok(Self { ctl: crate::control::classical::ClassicalController::from_valid(law, &cfg.controller_vehicle()), cfg })
-    }
-
-    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32.
-    fn act<'py>(&self, py: Python<'py>, obs: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let (n, d) = (obs.shape()[0], obs.shape()[1]);
-        let o = contiguous(&obs, "obs")?;
-        let mut actions = vec![0f32; 2 * n];
-        for i in 0..n {
-            let m = observation::decode_measurement(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
-            let a = command_to_action(self.ctl.step(&m), &self.cfg.vehicle);
-            actions[2 * i] = a[0] as f32;
-            actions[2 * i + 1] = a[1] as f32;
-        }
-        PyArray1::from_vec(py, actions).reshape([n, 2])
-    }
-}
-
 /// The observation features of `mode` as `(name, unit, scale, description)` tuples.
 #[pyfunction]
 fn features(mode: &Bound<'_, PyAny>) -> PyResult<Vec<(&'static str, &'static str, f64, &'static str)>> {
@@ -661,8 +543,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreEnv>()?;
     m.add_class::<TrajectorySet>()?;
     m.add_class::<CoreBatch>()?;
-    m.add_class::<ReferenceController>()?;
-    m.add_class::<ClassicalController>()?;
+    controllers::register(m)?;
     m.add_function(wrap_pyfunction!(features, m)?)?;
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(validate_config, m)?)?;

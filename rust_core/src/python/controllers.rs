@@ -1,0 +1,293 @@
+//! The controllers as Python classes acting on batches of observations: the reference
+//! sliding-mode controller, the classical baselines, the MPC and the safety filter. Each is stateless itself; a
+//! stateful controller's per-env state travels in an array the caller keeps.
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use rayon::prelude::*;
+
+use super::errors::{self, IntoPy};
+use super::{config_from, contiguous, from_python, valid_config_from};
+use crate::control::mpc::{MPC_STATE_LEN, Mpc, MpcParams, MpcState};
+use crate::control::safety::SafetyParams;
+use crate::control::smc::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
+use crate::error::Error;
+use crate::task::action::{action_to_command, command_to_action};
+use crate::task::config::Config;
+use crate::task::observation::{self, OBS_MAX, ObservationMode};
+
+/// The reference sliding-mode controller acting on batches of `"estimated"` observations.
+/// Stateless itself: the per-env controller state travels in an `(n, CONTROLLER_STATE_LEN)`
+/// float64 array.
+#[pyclass(module = "carfollow._core")]
+pub(crate) struct ReferenceController {
+    cfg: Config,
+    template: SlidingModeController,
+}
+
+#[pymethods]
+impl ReferenceController {
+    #[new]
+    #[pyo3(signature = (config = None))]
+    fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let cfg = valid_config_from(config)?;
+        if cfg.observation != ObservationMode::Estimated {
+            return Err(errors::to_py(crate::error::inconsistent(
+                "",
+                "observation",
+                format!("the reference controller acts on the \"estimated\" observation, not {:?}", cfg.observation),
+            )));
+        }
+        let template = SlidingModeController::from_valid(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt());
+        Ok(Self { cfg, template })
+    }
+
+    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32; updates `state`
+    /// `(n, CONTROLLER_STATE_LEN)` in place, first resetting the rows where `episode_start` is
+    /// set. If `trace` (an `(n, len(TRACE_FIELDS))` float64 array) is given, it receives the
+    /// controller's internal signals, in `TRACE_FIELDS` order.
+    #[pyo3(signature = (obs, state, episode_start, trace = None))]
+    fn act<'py>(
+        &self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+        state: &Bound<'py, PyArray2<f64>>,
+        episode_start: PyReadonlyArray1<'py, bool>,
+        trace: Option<&Bound<'py, PyArray2<f64>>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = obs.shape()[0];
+        let d = obs.shape()[1];
+        for (field, got, expected) in [("observation columns", d, OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], CONTROLLER_STATE_LEN), ("episode_start", episode_start.len(), n)] {
+            if got != expected {
+                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
+            }
+        }
+        let o = contiguous(&obs, "obs")?;
+        let starts = contiguous(&episode_start, "episode_start")?;
+        let k_tr = ControllerTrace::NAMES.len();
+        if let Some(tr) = trace
+            && (tr.shape() != [n, k_tr] || !tr.is_c_contiguous())
+        {
+            return Err(errors::shape(format!("trace must be a C-contiguous ({n}, {k_tr}) array")));
+        }
+        let mut st = state.readwrite();
+        let st = st.as_slice_mut().map_err(|_| errors::shape("state must be a C-contiguous array".into()))?;
+        let mut tr = trace.map(|t| t.readwrite());
+        let mut actions = vec![0f32; 2 * n];
+        for i in 0..n {
+            let input = observation::decode_estimated(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
+            let mut ctl = self.template;
+            let k = CONTROLLER_STATE_LEN;
+            let row = &mut st[k * i..k * (i + 1)];
+            if !starts[i] {
+                ctl.set_state(ControllerState::from_array(row.try_into().expect("row length")));
+            }
+            let a = command_to_action(ctl.step(&input), &self.cfg.vehicle);
+            row.copy_from_slice(&ctl.state().to_array());
+            if let Some(tr) = tr.as_mut() {
+                let out = tr.as_slice_mut().expect("checked contiguous");
+                out[k_tr * i..k_tr * (i + 1)].copy_from_slice(&ctl.trace().values());
+            }
+            actions[2 * i] = a[0] as f32;
+            actions[2 * i + 1] = a[1] as f32;
+        }
+        PyArray1::from_vec(py, actions).reshape([n, 2])
+    }
+}
+
+/// A classical baseline (`"idm"` or `"pd"`, both with pure-pursuit steering) acting on the
+/// sensor entries of any observation mode. Stateless.
+#[pyclass(module = "carfollow._core")]
+pub(crate) struct ClassicalController {
+    cfg: Config,
+    ctl: crate::control::classical::ClassicalController,
+}
+
+#[pymethods]
+impl ClassicalController {
+    #[new]
+    #[pyo3(signature = (kind, config = None, params = None))]
+    fn new(kind: &str, config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        use crate::control::classical::{HeadwayPdParams, IdmParams, Longitudinal};
+        let cfg = config_from(config)?;
+        let params = params.filter(|p| !p.is_none());
+        let law = match kind {
+            "idm" => Longitudinal::Idm(params.map(|p| from_python::<IdmParams>(p, "idm")).transpose()?.unwrap_or_default()),
+            "pd" => Longitudinal::HeadwayPd(params.map(|p| from_python::<HeadwayPdParams>(p, "pd")).transpose()?.unwrap_or_default(), cfg.spacing),
+            _ => return Err(errors::to_py(crate::error::inconsistent("", "kind", format!("unknown baseline {kind:?}; allowed: idm, pd")))),
+        };
+        law.validate().py()?;
+        Ok(Self { ctl: crate::control::classical::ClassicalController::from_valid(law, &cfg.controller_vehicle()), cfg })
+    }
+
+    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32.
+    fn act<'py>(&self, py: Python<'py>, obs: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (n, d) = (obs.shape()[0], obs.shape()[1]);
+        let o = contiguous(&obs, "obs")?;
+        let mut actions = vec![0f32; 2 * n];
+        for i in 0..n {
+            let m = observation::decode_measurement(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
+            let a = command_to_action(self.ctl.step(&m), &self.cfg.vehicle);
+            actions[2 * i] = a[0] as f32;
+            actions[2 * i + 1] = a[1] as f32;
+        }
+        PyArray1::from_vec(py, actions).reshape([n, 2])
+    }
+}
+
+/// The linear time-varying MPC ([`crate::control::mpc`]) acting on batches of `"estimated"`
+/// observations, the rows solved in parallel with the GIL released. Its per-env state (the last
+/// inputs, the lagged acceleration it estimates) travels in an `(n, MPC_STATE_LEN)` float64
+/// array.
+#[pyclass(module = "carfollow._core")]
+pub(crate) struct MpcController {
+    cfg: Config,
+    mpc: Mpc,
+}
+
+#[pymethods]
+impl MpcController {
+    #[new]
+    #[pyo3(signature = (config = None, params = None))]
+    fn new(config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let cfg = valid_config_from(config)?;
+        if cfg.observation != ObservationMode::Estimated {
+            return Err(errors::to_py(crate::error::inconsistent("", "observation", format!("the MPC acts on the \"estimated\" observation, not {:?}", cfg.observation))));
+        }
+        let params = params.filter(|p| !p.is_none()).map(|p| from_python::<MpcParams>(p, "mpc")).transpose()?.unwrap_or_default();
+        let mpc = Mpc::new(params, cfg.controller, cfg.spacing, &cfg.controller_vehicle(), cfg.timing.control_dt()).py()?;
+        Ok(Self { cfg, mpc })
+    }
+
+    /// The effective MPC parameters.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        super::to_python(py, self.mpc.params())
+    }
+
+    /// Actions `(n, 2)` float32 for observations `(n, obs_len)` float32; updates `state`
+    /// `(n, MPC_STATE_LEN)` in place, first resetting the rows where `episode_start` is set. If
+    /// `stats` (an `(n, 3)` float64 array) is given, it receives per row the solve's wall time
+    /// [s], whether the QP was solved (1.0), the fallback braked (0.0) or the plan was held
+    /// between solves (-1.0, `every`), and the slack of the gap constraints [m].
+    #[pyo3(signature = (obs, state, episode_start, stats = None))]
+    fn act<'py>(
+        &self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+        state: &Bound<'py, PyArray2<f64>>,
+        episode_start: PyReadonlyArray1<'py, bool>,
+        stats: Option<&Bound<'py, PyArray2<f64>>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (n, d) = (obs.shape()[0], obs.shape()[1]);
+        for (field, got, expected) in [("observation columns", d, OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], MPC_STATE_LEN), ("episode_start", episode_start.len(), n)] {
+            if got != expected {
+                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
+            }
+        }
+        if let Some(s) = stats
+            && (s.shape() != [n, 3] || !s.is_c_contiguous())
+        {
+            return Err(errors::shape(format!("stats must be a C-contiguous ({n}, 3) array")));
+        }
+        let o = contiguous(&obs, "obs")?;
+        let starts = contiguous(&episode_start, "episode_start")?;
+        let inputs = (0..n).map(|i| observation::decode_estimated(&o[i * d..(i + 1) * d], self.cfg.observation)).collect::<crate::error::Result<Vec<_>>>().py()?;
+        let mut st = state.readwrite();
+        let st = st.as_slice_mut().map_err(|_| errors::shape("state must be a C-contiguous array".into()))?;
+        if let Some((i, v)) = st.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!("state[{}, {}] must be finite, got {v}", i / MPC_STATE_LEN, i % MPC_STATE_LEN)));
+        }
+        let mut actions = vec![0f32; 2 * n];
+        let mut out = vec![0f64; 3 * n];
+        let (mpc, vehicle) = (&self.mpc, &self.cfg.vehicle);
+        py.detach(|| {
+            st.par_chunks_mut(MPC_STATE_LEN)
+                .zip(actions.par_chunks_mut(2))
+                .zip(out.par_chunks_mut(3))
+                .enumerate()
+                .for_each(|(i, ((row, a), s))| {
+                    let last = if starts[i] { MpcState::default() } else { MpcState::from_array(row.try_into().expect("row length")) };
+                    let clock = std::time::Instant::now();
+                    let step = mpc.step(&inputs[i], last);
+                    s.copy_from_slice(&[clock.elapsed().as_secs_f64(), step.solved.map_or(-1.0, |ok| f64::from(u8::from(ok))), step.slack]);
+                    let act = command_to_action(step.command, vehicle);
+                    a.copy_from_slice(&[act[0] as f32, act[1] as f32]);
+                    row.copy_from_slice(&step.state.to_array());
+                });
+        });
+        if let Some(s) = stats {
+            s.readwrite().as_slice_mut().expect("checked contiguous").copy_from_slice(&out);
+        }
+        PyArray1::from_vec(py, actions).reshape([n, 2])
+    }
+}
+
+/// The control-barrier safety filter ([`crate::control::safety`]) on batches of actions, from
+/// the sensor entries of any observation mode. Stateless.
+#[pyclass(module = "carfollow._core")]
+pub(crate) struct SafetyFilter {
+    cfg: Config,
+    filter: crate::control::safety::SafetyFilter,
+}
+
+#[pymethods]
+impl SafetyFilter {
+    #[new]
+    #[pyo3(signature = (config = None, params = None))]
+    fn new(config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let cfg = valid_config_from(config)?;
+        let params = params.filter(|p| !p.is_none()).map(|p| from_python::<SafetyParams>(p, "safety")).transpose()?.unwrap_or_default();
+        let filter = crate::control::safety::SafetyFilter::new(params, &cfg.controller_vehicle()).py()?;
+        Ok(Self { cfg, filter })
+    }
+
+    /// The effective parameters.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        super::to_python(py, self.filter.params())
+    }
+
+    /// For observations `(n, obs_len)` and actions `(n, 2)` (float32): the filtered actions
+    /// `(n, 2)` float32, whether the filter changed each row `(n,)` bool, and the barrier
+    /// before the step `(n,)` float64 [m].
+    #[allow(clippy::type_complexity)]
+    fn filter<'py>(
+        &self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<f64>>)> {
+        let (n, d) = (obs.shape()[0], obs.shape()[1]);
+        for (field, got, expected) in [("actions rows", actions.shape()[0], n), ("actions columns", actions.shape()[1], 2)] {
+            if got != expected {
+                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
+            }
+        }
+        let (o, a) = (contiguous(&obs, "obs")?, contiguous(&actions, "actions")?);
+        let (mut out, mut active, mut barrier) = (vec![0f32; 2 * n], vec![false; n], vec![0f64; n]);
+        for i in 0..n {
+            let action = [f64::from(a[2 * i]), f64::from(a[2 * i + 1])];
+            for (j, v) in action.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(errors::to_py(Error::NonFiniteAction { field: format!("actions[{i}, {j}]"), value: *v }));
+                }
+            }
+            let m = observation::decode_measurement(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
+            let f = self.filter.filter(&m, action_to_command(action, &self.cfg.vehicle));
+            let back = command_to_action(f.command, &self.cfg.vehicle);
+            (out[2 * i], out[2 * i + 1]) = (back[0] as f32, back[1] as f32);
+            (active[i], barrier[i]) = (f.active, f.barrier);
+        }
+        Ok((PyArray1::from_vec(py, out).reshape([n, 2])?, PyArray1::from_vec(py, active), PyArray1::from_vec(py, barrier)))
+    }
+}
+
+/// Adds the controllers to the module.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<ReferenceController>()?;
+    m.add_class::<ClassicalController>()?;
+    m.add_class::<MpcController>()?;
+    m.add_class::<SafetyFilter>()?;
+    m.add("MPC_STATE_LEN", MPC_STATE_LEN)
+}

@@ -1,0 +1,75 @@
+"""The safety filter and the safety cost: full drive behind the filter never collides on the
+held-out nominal episodes (and does without it), the filter only ever lowers the torque, the
+cost follows its definition, and bad input is refused naming the field."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import carfollow
+from carfollow.wrappers import SafetyCost, SafetyFilter, safety_cost
+
+#: The benchmark's held-out Random-v0 seeds (the first five) and the paper's two maneuvers.
+EPISODES = [("carfollow/Random-v0", s) for s in range(10000, 10005)] + [
+    ("carfollow/LaneChange-v0", 0),
+    ("carfollow/StopAndGo-v0", 0),
+]
+
+
+def _full_drive(env: gym.Env[Any, Any], seed: int) -> tuple[str | None, list[dict[str, Any]]]:
+    """Full torque at every step, steering as the reference steers; the end and every info."""
+    steer = carfollow.SlidingModePolicy(env)
+    obs, _ = env.reset(seed=seed)
+    infos = []
+    while True:
+        action = np.array([1.0, steer.predict(obs)[0][1]], np.float32)
+        obs, _, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            return info["termination_reason"], infos
+
+
+def test_full_drive_behind_the_filter_never_collides() -> None:
+    unfiltered = [_full_drive(gym.make(env_id), seed)[0] for env_id, seed in EPISODES]
+    assert unfiltered.count("collision") == len(EPISODES), unfiltered
+    for env_id, seed in EPISODES:
+        reason, infos = _full_drive(SafetyFilter(gym.make(env_id)), seed)
+        assert reason is None, (env_id, seed, reason)
+        assert any(i["filter_active"] for i in infos)
+        assert min(i["gap"] for i in infos) > 0.5
+
+
+def test_the_filter_lowers_only_the_torque_and_reports_it() -> None:
+    env = SafetyFilter(gym.make("carfollow/Random-v0"))
+    _, infos = _full_drive(env, 10000)
+    for i in infos:
+        c = i["correction"]
+        assert c[0] <= 0.0 and c[1] == 0.0
+        assert (c[0] < 0.0) == i["filter_active"]
+        assert i["cost"] == safety_cost(i) and i["cost"] in (0.0, 1.0)
+
+
+def test_the_cost_wrapper_counts_violated_margins() -> None:
+    env = SafetyCost(gym.make("carfollow/StopAndGo-v0"), min_gap=30.0, ttc=0.0)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(2, np.float32))
+    assert info["cost"] == float(info["gap"] < 30.0)
+    with pytest.raises(carfollow.ConfigError, match=r"cost\.ttc"):
+        SafetyCost(gym.make("carfollow/Random-v0"), ttc=float("nan"))
+
+
+def test_bad_input_is_refused() -> None:
+    with pytest.raises(carfollow.ConfigError, match=r"safety\.gamma = 0"):
+        SafetyFilter(gym.make("carfollow/Random-v0"), {"gamma": 0.0})
+    with pytest.raises(carfollow.ConfigError, match="gama"):
+        SafetyFilter(gym.make("carfollow/Random-v0"), {"gama": 1.0})
+    env = SafetyFilter(gym.make("carfollow/Random-v0"))
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(np.zeros(2, np.float32))
+    env.reset(seed=0)
+    with pytest.raises(carfollow.ActionError, match=r"actions\[0, 0\]"):
+        env.step(np.array([np.nan, 0.0], np.float32))
