@@ -2,6 +2,7 @@
 
     python baselines/benchmark.py [--seconds 3] [--json results/benchmark.json] [--update-readme]
     python baselines/benchmark.py --sampling [--seconds 3] [--update-readme]
+    python baselines/benchmark.py --controllers [--seconds 3] [--update-readme]
 
 Cases: one env through ``gym.make``; Gymnasium's ``SyncVectorEnv`` over 16 envs; the native
 vector env (Rust batch, GIL released) at 1, 64 and 1024 envs; highway-env's
@@ -19,6 +20,10 @@ SB3's rollout collection (``PPO.collect_rollouts`` into its buffer, over
 remote RLlib env runners (Ray actors, native batch; two sample at once), their episodes sent
 back to this process as training does, once with every key of the env's info (RLlib ships each
 step's info with its episodes; ``carfollow.rllib`` keeps only ``termination_reason`` by default).
+
+``--controllers`` measures the built-in controllers' wall time per control step (one
+``predict`` on one env of ``Random-v0``, resets included): mean and 99th percentile against
+the 10 ms control period, for the MPC also at 20 Hz (``every`` = 5).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import re
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -40,6 +46,7 @@ import carfollow  # noqa: F401  (registers the ids)
 README = Path(__file__).resolve().parent.parent / "README.md"
 MARK_BEGIN, MARK_END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
 SAMPLING_BEGIN, SAMPLING_END = "<!-- sampling:begin -->", "<!-- sampling:end -->"
+CONTROLLERS_BEGIN, CONTROLLERS_END = "<!-- controllers:begin -->", "<!-- controllers:end -->"
 
 
 def _timed(step: Callable[[], int], seconds: float) -> float:
@@ -155,6 +162,35 @@ def sampling(seconds: float) -> dict[str, float]:
     return results
 
 
+def controllers(seconds: float) -> str:
+    """Wall time per control step of each built-in controller, as a markdown table."""
+    from carfollow.policies import MPCPolicy, make_policy
+
+    def spec(name: str) -> Callable[[Any], Any]:
+        return lambda env: make_policy(name, env)
+
+    cases: dict[str, Callable[[Any], Any]] = {name: spec(name) for name in ("smc", "idm", "pd", "mpc", "mpc_lag")}
+    cases["mpc, every = 5 (20 Hz)"] = lambda env: MPCPolicy(env, {"every": 5})
+    lines = ["| controller | mean per step | p99 | mean / 10 ms period |", "|---|---:|---:|---:|"]
+    for name, make in cases.items():
+        env = gym.make("carfollow/Random-v0")
+        policy = make(env)
+        obs, _ = env.reset(seed=0)
+        times: list[float] = []
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            t0 = time.perf_counter()
+            action, _ = policy.predict(obs)
+            times.append(time.perf_counter() - t0)
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                obs, _ = env.reset()
+                policy.reset()
+        mean, p99 = float(np.mean(times)), float(np.percentile(times, 99))
+        lines.append(f"| {name} | {mean * 1e6:,.0f} µs | {p99 * 1e6:,.0f} µs | {mean / 0.01:.1%} |")
+    return "\n".join(lines)
+
+
 def table(results: dict[str, float], peer_case: str = "highway-env highway-fast-v0 (gym.make)") -> str:
     peer = results.get(peer_case)
     label = peer_case.split(" (")[0].removeprefix("highway-env ")
@@ -171,8 +207,13 @@ def main() -> None:
     p.add_argument("--json", type=Path, help="also write the numbers to this JSON file")
     p.add_argument("--update-readme", action="store_true", help="replace the README's benchmark table")
     p.add_argument("--sampling", action="store_true", help="samplers with the policy in the loop: SB3 and RLlib")
+    p.add_argument("--controllers", action="store_true", help="the built-in controllers' time per control step")
     args = p.parse_args()
-    if args.sampling:
+    results: dict[str, float] = {}
+    if args.controllers:
+        md = controllers(args.seconds)
+        begin, end = CONTROLLERS_BEGIN, CONTROLLERS_END
+    elif args.sampling:
         results = sampling(args.seconds)
         md = table(results, next(iter(results)))
         begin, end = SAMPLING_BEGIN, SAMPLING_END
