@@ -144,15 +144,10 @@ class MPCPolicy:
     """
 
     def __init__(self, env: Any, params: dict[str, Any] | None = None, model_lag: bool | None = None) -> None:
-        cfg = env_config(env)
-        if cfg["observation"] != "estimated":
-            raise ConfigError(
-                f"MPCPolicy acts on the 'estimated' observation; this env observes {cfg['observation']!r}"
-            )
         merged = dict(params or {})
         if model_lag is not None:
             merged["model_lag"] = model_lag
-        self._ctl = _core.MpcController(cfg, merged)
+        self._ctl = _core.MpcController(env_config(env), merged)
         #: The effective MPC parameters.
         self.params: dict[str, Any] = self._ctl.params
         self._state: np.ndarray | None = None

@@ -16,6 +16,33 @@ use crate::task::action::{action_to_command, command_to_action};
 use crate::task::config::Config;
 use crate::task::observation::{self, OBS_MAX, ObservationMode};
 
+/// The validated configuration of a controller that acts on the `"estimated"` observation
+/// (`who` names it in the error otherwise).
+fn estimated_config(config: Option<&Bound<'_, PyAny>>, who: &str) -> PyResult<Config> {
+    let cfg = valid_config_from(config)?;
+    if cfg.observation != ObservationMode::Estimated {
+        return Err(errors::to_py(crate::error::inconsistent("", "observation", format!("{who} acts on the \"estimated\" observation, not {:?}", cfg.observation))));
+    }
+    Ok(cfg)
+}
+
+/// A parameter section `what` from `params` (`None` or Python's `None`: its defaults).
+fn section<T: serde::de::DeserializeOwned + Default>(params: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<T> {
+    Ok(params.filter(|p| !p.is_none()).map(|p| from_python::<T>(p, what)).transpose()?.unwrap_or_default())
+}
+
+/// Checks a stateful controller's arrays: `n` observation rows of `OBS_MAX` columns, an
+/// `(n, width)` state and `n` episode starts.
+fn check_rows(obs: &PyReadonlyArray2<'_, f32>, state: &Bound<'_, PyArray2<f64>>, episode_start: &PyReadonlyArray1<'_, bool>, width: usize) -> PyResult<()> {
+    let n = obs.shape()[0];
+    for (field, got, expected) in [("observation columns", obs.shape()[1], OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], width), ("episode_start", episode_start.len(), n)] {
+        if got != expected {
+            return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
+        }
+    }
+    Ok(())
+}
+
 /// The reference sliding-mode controller acting on batches of `"estimated"` observations.
 /// Stateless itself: the per-env controller state travels in an `(n, CONTROLLER_STATE_LEN)`
 /// float64 array.
@@ -30,14 +57,7 @@ impl ReferenceController {
     #[new]
     #[pyo3(signature = (config = None))]
     fn new(config: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        let cfg = valid_config_from(config)?;
-        if cfg.observation != ObservationMode::Estimated {
-            return Err(errors::to_py(crate::error::inconsistent(
-                "",
-                "observation",
-                format!("the reference controller acts on the \"estimated\" observation, not {:?}", cfg.observation),
-            )));
-        }
+        let cfg = estimated_config(config, "the reference controller")?;
         let template = SlidingModeController::from_valid(cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt());
         Ok(Self { cfg, template })
     }
@@ -57,11 +77,7 @@ impl ReferenceController {
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = obs.shape()[0];
         let d = obs.shape()[1];
-        for (field, got, expected) in [("observation columns", d, OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], CONTROLLER_STATE_LEN), ("episode_start", episode_start.len(), n)] {
-            if got != expected {
-                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
-            }
-        }
+        check_rows(&obs, state, &episode_start, CONTROLLER_STATE_LEN)?;
         let o = contiguous(&obs, "obs")?;
         let starts = contiguous(&episode_start, "episode_start")?;
         let k_tr = ControllerTrace::NAMES.len();
@@ -110,10 +126,9 @@ impl ClassicalController {
     fn new(kind: &str, config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         use crate::control::classical::{HeadwayPdParams, IdmParams, Longitudinal};
         let cfg = config_from(config)?;
-        let params = params.filter(|p| !p.is_none());
         let law = match kind {
-            "idm" => Longitudinal::Idm(params.map(|p| from_python::<IdmParams>(p, "idm")).transpose()?.unwrap_or_default()),
-            "pd" => Longitudinal::HeadwayPd(params.map(|p| from_python::<HeadwayPdParams>(p, "pd")).transpose()?.unwrap_or_default(), cfg.spacing),
+            "idm" => Longitudinal::Idm(section::<IdmParams>(params, "idm")?),
+            "pd" => Longitudinal::HeadwayPd(section::<HeadwayPdParams>(params, "pd")?, cfg.spacing),
             _ => return Err(errors::to_py(crate::error::inconsistent("", "kind", format!("unknown baseline {kind:?}; allowed: idm, pd")))),
         };
         law.validate().py()?;
@@ -150,11 +165,8 @@ impl MpcController {
     #[new]
     #[pyo3(signature = (config = None, params = None))]
     fn new(config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        let cfg = valid_config_from(config)?;
-        if cfg.observation != ObservationMode::Estimated {
-            return Err(errors::to_py(crate::error::inconsistent("", "observation", format!("the MPC acts on the \"estimated\" observation, not {:?}", cfg.observation))));
-        }
-        let params = params.filter(|p| !p.is_none()).map(|p| from_python::<MpcParams>(p, "mpc")).transpose()?.unwrap_or_default();
+        let cfg = estimated_config(config, "the MPC")?;
+        let params: MpcParams = section(params, "mpc")?;
         let mpc = Mpc::new(params, cfg.controller, cfg.spacing, &cfg.controller_vehicle(), cfg.timing.control_dt()).py()?;
         Ok(Self { cfg, mpc })
     }
@@ -180,11 +192,7 @@ impl MpcController {
         stats: Option<&Bound<'py, PyArray2<f64>>>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let (n, d) = (obs.shape()[0], obs.shape()[1]);
-        for (field, got, expected) in [("observation columns", d, OBS_MAX), ("state rows", state.shape()[0], n), ("state columns", state.shape()[1], MPC_STATE_LEN), ("episode_start", episode_start.len(), n)] {
-            if got != expected {
-                return Err(errors::to_py(Error::Shape { field: field.into(), got, expected }));
-            }
-        }
+        check_rows(&obs, state, &episode_start, MPC_STATE_LEN)?;
         if let Some(s) = stats
             && (s.shape() != [n, 3] || !s.is_c_contiguous())
         {
@@ -237,7 +245,7 @@ impl SafetyFilter {
     #[pyo3(signature = (config = None, params = None))]
     fn new(config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let cfg = valid_config_from(config)?;
-        let params = params.filter(|p| !p.is_none()).map(|p| from_python::<SafetyParams>(p, "safety")).transpose()?.unwrap_or_default();
+        let params: SafetyParams = section(params, "safety")?;
         let filter = crate::control::safety::SafetyFilter::new(params, &cfg.controller_vehicle()).py()?;
         Ok(Self { cfg, filter })
     }
