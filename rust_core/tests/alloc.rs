@@ -2,6 +2,7 @@
 //! over many steps (episode resets, which build a new scenario, are allowed to allocate).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use carfollow_core::batch::{Batch, BatchBuffers};
@@ -11,9 +12,17 @@ use carfollow_core::{Config, Task};
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations count: only the measuring thread's, which steps the
+    /// batch itself (one thread), so the test harness's own threads cannot make it fail.
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        if COUNTED.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -50,6 +59,7 @@ fn stepping_allocates_nothing() {
     let mut obs = [0f32; 17];
     // Warm up (thread pool, lazy statics), then count.
     batch.step_or_reset(&actions, &reset, &seeds, buf.out()).unwrap();
+    COUNTED.with(|c| c.set(true));
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     for _ in 0..50 {
         if buf.terminated.iter().chain(&buf.truncated).any(|&d| d) {
@@ -63,5 +73,6 @@ fn stepping_allocates_nothing() {
         }
     }
     let allocated = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    COUNTED.with(|c| c.set(false));
     assert_eq!(allocated, 0, "{allocated} allocations while stepping");
 }
