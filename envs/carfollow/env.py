@@ -119,6 +119,18 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     | 0   | torque   | -1: full braking (-4500 N m)     | 1: full drive (2000 N m)     |
     | 1   | steering | -1: full right (-0.35 rad)       | 1: full left (0.35 rad)      |
 
+    ``action={"mode": "rate", "torque_rate": 2.0, "steering_rate": 0.5}`` makes the action the
+    commands' rate of change instead: per control step of ``dt`` seconds the normalized command
+    moves by ``action * rate * dt`` (clipped to [-1, 1]), so it is continuous and its rate bounded
+    (2/s: coasting to full drive in 0.5 s). ``residual={"base": "smc" | "pd" | "idm", "scale":
+    0.5}`` adds the agent's action, times ``scale``, to a base controller's, which runs in Rust
+    inside the step on the follower's sensors and observers (the paper's reference, headway PD
+    or IDM with pure pursuit; ``controller`` sets their limits and model): the command is
+    ``clip(base + scale * action)``, a zero action drives exactly as the base, and
+    ``info["base_torque"]``, ``info["base_steering"]`` hold the base's action. Both work in the
+    vector envs and, for the agents' followers, in platoons; with both, the rate mode integrates
+    the agent's part.
+
     Torque maps piecewise linearly (0 coasts; negative values scale ``vehicle.torque_min``,
     positive ones ``vehicle.torque_max``); steering scales ``vehicle.steering_max``. Values
     outside [-1, 1] are clipped; a non-finite action raises ``carfollow.ActionError`` (a
@@ -154,7 +166,15 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     10-15 by the true ``gap_rate``, ``lateral_offset_rate``, ``relative_heading_rate``,
     ``yaw_rate_leader``, ``accel_leader`` (m/s^2, scale 5) and ``yaw_accel_leader``
     (rad/s^2, scale 0.5): privileged information, for ablations. ``env.unwrapped.features``
-    lists the table of the configured mode.
+    lists the table of the configured observation.
+
+    Extras, appended in this order when configured (normalized like the action, scale 1):
+    ``actuators={"observed": True}`` adds ``applied_torque``, ``applied_steering`` (what the
+    actuators apply now, after the dead time and the lags) and ``dead_time_torque``,
+    ``dead_time_steering`` (the mean of the commands still in the dead time: the last command
+    without one), so a policy can see, and compensate, the lag it acts through. A ``residual``
+    adds ``base_torque``, ``base_steering`` (the base controller's action for this step) and
+    ``residual_torque``, ``residual_steering`` (the agent's own previous action).
 
     ## Rewards
 
@@ -252,6 +272,8 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         excitation: dict[str, Any] | None = None,
         platoon: dict[str, Any] | None = None,
         v2v: dict[str, Any] | None = None,
+        action: dict[str, Any] | None = None,
+        residual: dict[str, Any] | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
@@ -272,13 +294,15 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             excitation=excitation,
             platoon=platoon,
             v2v=v2v,
+            action=action,
+            residual=residual,
         )
         self._init_kwargs: dict[str, Any] = dict(scenario=scenario, observation=observation, **sections)
         self._core = _core.CoreEnv(config_dict(scenario, observation, sections), 0, trajectory_set(scenario, sections))
         #: The effective configuration.
         self.config: dict[str, Any] = self._core.config
         #: The observation table of the configured mode: (name, unit, scale, description).
-        self.features = _core.features(self.config["observation"])
+        self.features = _core.features(self.config)
         self.observation_space = spaces.Box(-_core.OBS_BOUND, _core.OBS_BOUND, (len(self.features),), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.metadata = {**self.metadata, "render_fps": self.config["timing"]["control_hz"]}

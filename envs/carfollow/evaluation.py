@@ -38,13 +38,31 @@ RECORDED = "recorded"
 ANOTHER_VEHICLE = "another_vehicle"
 
 
+#: The env kwargs that belong to the agent, not to the world: its control rate, what it observes
+#: (the mode, and ``actuators.observed``) and how its action becomes a command (``action``,
+#: ``residual``).
+AGENT_SECTIONS = ("timing", "observation", "action", "residual")
+
+
+def split_agent(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Env kwargs split into the agent's (:data:`AGENT_SECTIONS` and ``actuators.observed``) and
+    the world's (the rest)."""
+    agent = {k: v for k, v in kwargs.items() if k in AGENT_SECTIONS}
+    world = {k: v for k, v in kwargs.items() if k not in AGENT_SECTIONS}
+    actuators = dict(world.get("actuators") or {})
+    if "observed" in actuators:
+        agent["actuators"] = {"observed": actuators.pop("observed")}
+        world["actuators"] = actuators
+    return agent, world
+
+
 def agent_kwargs(spec: str) -> dict[str, Any]:
-    """What a policy brings to the env it is scored in: a saved model its control rate and
-    observation mode (from its ``model.json``); the built-in controllers nothing (the defaults).
-    The world (vehicle, road, sensors, actuators, reward) is the condition's, not the
-    training's, so every policy is scored on the same episodes."""
-    trained = model_env_kwargs(spec)
-    return {k: trained[k] for k in ("timing", "observation") if k in trained}
+    """What a policy brings to the env it is scored in: a saved model its control rate, what it
+    observes and how it acts (:func:`split_agent` of its ``model.json``'s env kwargs); the
+    built-in controllers nothing (the defaults). The world (vehicle, road, sensors, actuators'
+    dynamics, reward) is the condition's, not the training's, so every policy is scored on the
+    same episodes."""
+    return split_agent(model_env_kwargs(spec))[0]
 
 
 def episodes(

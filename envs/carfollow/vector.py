@@ -72,7 +72,7 @@ class Batch:
             config = [config_dict(s, observation, sections) for s in scenario]
         self.core = _core.CoreBatch(config, [0] * self.n, threads, trajectory_set(scenario, sections))
         self.config: dict[str, Any] = self.core.config
-        self.features = _core.features(self.config["observation"])
+        self.features = _core.features(self.config)
         self.single_observation_space = spaces.Box(-_core.OBS_BOUND, _core.OBS_BOUND, (len(self.features),), np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.max_episode_steps = max_episode_steps

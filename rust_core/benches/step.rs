@@ -35,7 +35,7 @@ fn variants() -> Vec<(&'static str, Config)> {
     friction.vehicle.cg_height = 0.55;
     friction.road.surface = Surface::Wet;
     let mut actuators = cfg();
-    actuators.actuators = ActuatorParams { torque_lag: 0.3, steering_lag: 0.1, steering_rate_max: Some(0.5), dead_time: 0.05 };
+    actuators.actuators = ActuatorParams { torque_lag: 0.3, steering_lag: 0.1, steering_rate_max: Some(0.5), dead_time: 0.05, ..Default::default() };
     let mut sensors = cfg();
     sensors.sensors.lidar = Channel { noise_std: 0.1, rate_hz: 20.0, delay: 0.08, dropout: 0.05 };
     sensors.sensors.camera = Channel { noise_std: 0.05, delay: 0.1, ..Default::default() };

@@ -181,3 +181,19 @@ mod tests {
         assert_eq!(e.to_string(), "dt = NaN is out of range; allowed: (0, inf)");
     }
 }
+
+/// Reads a boolean only from a boolean (`#[serde(deserialize_with = "strict_bool")]`): readers
+/// that coerce by truthiness (Python's, where `"no"` is true) would otherwise accept anything.
+pub fn strict_bool<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<bool, D::Error> {
+    struct Strict;
+    impl serde::de::Visitor<'_> for Strict {
+        type Value = bool;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("true or false")
+        }
+        fn visit_bool<E: serde::de::Error>(self, v: bool) -> std::result::Result<bool, E> {
+            Ok(v)
+        }
+    }
+    d.deserialize_any(Strict)
+}

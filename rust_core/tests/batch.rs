@@ -4,7 +4,8 @@
 use carfollow_core::batch::{Batch, BatchBuffers, TERMS_LEN};
 use carfollow_core::leader::ScenarioName;
 use carfollow_core::sensing::sensors::Channel;
-use carfollow_core::task::observation::{OBS_MAX, ObservationMode};
+use carfollow_core::task::action::{ActionMode, ResidualBase, ResidualParams};
+use carfollow_core::task::observation::{OBS_CAP, ObservationMode};
 use carfollow_core::task::Task;
 use carfollow_core::task::info::INFO_LEN;
 use carfollow_core::Config;
@@ -26,7 +27,7 @@ fn configs() -> Vec<Config> {
     rough.vehicle.tire_model = TireModel::Pacejka;
     rough.vehicle.cg_height = 0.55;
     rough.road.surface = Surface::Snow;
-    rough.actuators = ActuatorParams { torque_lag: 0.3, steering_lag: 0.1, steering_rate_max: Some(0.5), dead_time: 0.02 };
+    rough.actuators = ActuatorParams { torque_lag: 0.3, steering_lag: 0.1, steering_rate_max: Some(0.5), dead_time: 0.02, ..Default::default() };
     rough.randomize.mass = Some((1300.0, 2200.0));
     rough.randomize.friction = Some((0.2, 0.9));
     rough.randomize.sensor_delay = Some((0.0, 0.1));
@@ -74,7 +75,7 @@ fn check_parity(cfgs: &[Config], steps: usize, threads: &[usize]) {
                 (o.reward, o.terminated, o.truncated)
             };
             done[i] = term || trunc;
-            let mut obs = [0f32; OBS_MAX];
+            let mut obs = [0f32; OBS_CAP];
             singles[i].observe(&mut obs);
             row.push((obs, r, term, trunc, singles[i].info_values(), singles[i].terms().values()));
         }
@@ -138,6 +139,28 @@ fn envs_stepped_in_simd_lanes_match_single_envs() {
     mixed.extend(same_rate.iter().cycle().skip(1).take(9).cloned());
     assert_eq!(mixed.len(), 22);
     check_parity(&mixed, 400, &[1, 2]);
+}
+
+#[test]
+fn residual_rate_and_observed_actuators_batch_like_single_envs() {
+    // The residual base runs inside the step, lane by lane; the rate mode integrates per env:
+    // both, with observed (lagging, delayed) actuators, stay bit-identical in SIMD lanes.
+    let with = |c: &Config, base: ResidualBase| {
+        let mut c = c.clone();
+        c.residual = Some(ResidualParams { base, scale: 0.4 });
+        c.action.mode = ActionMode::Rate;
+        c.actuators.observed = true;
+        c
+    };
+    let cfgs = configs();
+    let fast: Vec<&Config> = cfgs.iter().filter(|c| c.timing.control_hz == 100.0).collect();
+    let mixed: Vec<Config> = (0..11).map(|i| with(fast[i % fast.len()], [ResidualBase::Smc, ResidualBase::Pd, ResidualBase::Idm][i % 3])).collect();
+    // Long enough for the 20 s lane change to end and autoreset.
+    check_parity(&mixed, 2100, &[1, 2]);
+    let mut other = mixed.clone();
+    other[3].actuators.observed = false;
+    let e = Batch::new(&other, &(0..11).collect::<Vec<_>>(), 0).unwrap_err().to_string();
+    assert!(e.contains("configs[3]") && e.contains("same entries"), "{e}");
 }
 
 #[test]

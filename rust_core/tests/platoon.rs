@@ -14,12 +14,13 @@ use carfollow_core::task::termination::TerminationReason;
 use carfollow_core::Config;
 
 /// FNV-1a over the bits of every diagnostic of every row, the diagnostics there were when the
-/// digests below were computed (the leader's acceleration came later).
+/// digests below were computed (the leader's acceleration and the residual base's action came
+/// later).
 fn digest(rows: &[[f64; INFO_LEN]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let added = INFO_FIELDS.iter().position(|&f| f == "accel_leader").unwrap();
+    let added: Vec<usize> = ["accel_leader", "base_torque", "base_steering"].iter().map(|a| INFO_FIELDS.iter().position(|f| f == a).unwrap()).collect();
     for row in rows {
-        for v in row.iter().enumerate().filter(|&(j, _)| j != added).map(|(_, v)| v) {
+        for v in row.iter().enumerate().filter(|(j, _)| !added.contains(j)).map(|(_, v)| v) {
             for b in v.to_bits().to_le_bytes() {
                 h ^= b as u64;
                 h = h.wrapping_mul(0x0000_0100_0000_01b3);

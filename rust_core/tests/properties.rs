@@ -72,7 +72,7 @@ prop_compose! {
             c.road.surface = surface;
             c.vehicle.cg_height = cg_height;
         }
-        c.actuators = ActuatorParams { torque_lag, steering_lag, steering_rate_max, dead_time };
+        c.actuators = ActuatorParams { torque_lag, steering_lag, steering_rate_max, dead_time, ..Default::default() };
         if randomized {
             c.randomize.mass = Some((mass * 0.8, mass * 1.5));
             c.randomize.cornering_front = Some((cornering * 0.7, cornering));

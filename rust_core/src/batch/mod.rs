@@ -278,9 +278,12 @@ impl Batch {
         if seeds.len() != cfgs.len() {
             return Err(Error::Shape { field: "seeds".into(), got: seeds.len(), expected: cfgs.len() });
         }
-        let mode = cfgs[0].observation;
-        if let Some(i) = cfgs.iter().position(|c| c.observation != mode) {
+        let layout = cfgs[0].layout();
+        if let Some(i) = cfgs.iter().position(|c| c.observation != layout.mode) {
             return Err(inconsistent("", &format!("configs[{i}].observation"), "every env of a batch must observe in the same mode"));
+        }
+        if let Some(i) = cfgs.iter().position(|c| c.layout() != layout) {
+            return Err(inconsistent("", &format!("configs[{i}].actuators.observed"), "every env of a batch must observe the same entries (actuators.observed and residual alike)"));
         }
         let rows = cfgs[0].platoon.followers;
         if let Some(i) = cfgs.iter().position(|c| c.platoon.followers != rows) {
@@ -304,7 +307,7 @@ impl Batch {
         }
         let mut tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::from_valid(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?.into_iter();
         let blocks = (0..cfgs.len().div_ceil(WIDTH)).map(|_| Block::new(tasks.by_ref().take(WIDTH).collect())).collect();
-        Ok(Self { blocks, n: cfgs.len(), obs_len: mode.len(), rows: rows as usize, workers })
+        Ok(Self { blocks, n: cfgs.len(), obs_len: layout.len(), rows: rows as usize, workers })
     }
 
     /// `n` envs sharing one configuration.

@@ -47,6 +47,7 @@ pub struct MpcParams {
     /// periods (the horizon's first step), so the QP is solved at `control_hz / every`.
     pub every: usize,
     /// Whether the model holds the first-order lag of the acceleration.
+    #[serde(deserialize_with = "crate::error::strict_bool")]
     pub model_lag: bool,
     /// The lag's time constant it believes [s] (used with `model_lag`; the `actuator_lag`
     /// condition's is 0.3 s).

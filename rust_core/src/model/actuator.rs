@@ -40,6 +40,10 @@ pub struct ActuatorParams {
     pub steering_rate_max: Option<f64>,
     /// Pure dead time of both commands [s] (transport delay before the lags).
     pub dead_time: f64,
+    /// Whether the agent observes the actuators' state (four entries after the mode's: the
+    /// applied torque and steering, and the mean of what the dead time still holds).
+    #[serde(deserialize_with = "crate::error::strict_bool")]
+    pub observed: bool,
 }
 
 impl ActuatorParams {
@@ -108,6 +112,16 @@ impl Actuators {
     /// Whether the commands pass a dead time.
     pub fn has_dead_time(&self) -> bool {
         self.dead_time.len() > 0
+    }
+
+    /// The mean of the commands still in the dead time (`None` without one): what is yet to
+    /// reach the lags.
+    pub fn pending_mean(&self) -> Option<Command> {
+        let n = self.dead_time.len();
+        (n > 0).then(|| {
+            let (t, s) = self.dead_time.pending().fold((0.0, 0.0), |(t, s), c| (t + c.torque, s + c.steering));
+            Command { torque: t / n as f64, steering: s / n as f64 }
+        })
     }
 
     /// One physics step of the dead time alone: `cmd` enters it, the command that leaves it is

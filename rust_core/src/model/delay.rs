@@ -42,6 +42,11 @@ impl<T: Copy> DelayLine<T> {
         out
     }
 
+    /// The samples still in the line, oldest first.
+    pub fn pending(&self) -> impl Iterator<Item = &T> {
+        self.buf[self.head..].iter().chain(&self.buf[..self.head])
+    }
+
     /// Forgets the history: every stored sample becomes `x`.
     pub fn fill(&mut self, x: T) {
         self.buf.fill(x);

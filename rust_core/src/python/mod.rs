@@ -23,7 +23,7 @@ use crate::model::vehicle::VehicleParams;
 use std::sync::Arc;
 use crate::task::reward::RewardTerms;
 use crate::leader::scenario::ScenarioName;
-use crate::task::observation::{OBS_BOUND, OBS_MAX, ObservationMode};
+use crate::task::observation::{Layout, OBS_BOUND, OBS_CAP, ObservationMode};
 use crate::task::info::{INFO_FIELDS, INFO_LEN};
 use crate::task::record::{Driven, Record, Replay, run_to_end};
 use crate::task::{Task, TaskState};
@@ -215,7 +215,7 @@ impl CoreEnv {
     /// Every follower's observation, diagnostics and reward terms now, a row each.
     #[allow(clippy::type_complexity)]
     fn rows_now<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
-        let (n, d) = (self.task.len(), self.task.config().observation.len());
+        let (n, d) = (self.task.len(), self.task.config().layout().len());
         let mut obs = vec![0f32; n * d];
         let mut info = Vec::with_capacity(n * INFO_LEN);
         let mut terms = Vec::with_capacity(n * TERMS_LEN);
@@ -240,8 +240,8 @@ impl CoreEnv {
 
     /// The current observation.
     fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let mut obs = [0f32; OBS_MAX];
-        let n = self.task.config().observation.len();
+        let mut obs = [0f32; OBS_CAP];
+        let n = self.task.config().layout().len();
         self.task.observe(&mut obs[..n]);
         PyArray1::from_slice(py, &obs[..n])
     }
@@ -504,11 +504,12 @@ impl CoreBatch {
     }
 }
 
-/// The observation features of `mode` as `(name, unit, scale, description)` tuples.
+/// The observation features as `(name, unit, scale, description)` tuples: of an observation
+/// mode (a string), or of a configuration (a dict: its mode's, then the extras it configures).
 #[pyfunction]
-fn features(mode: &Bound<'_, PyAny>) -> PyResult<Vec<(&'static str, &'static str, f64, &'static str)>> {
-    let mode: ObservationMode = from_python(mode, "observation")?;
-    Ok(mode.features().iter().map(|f| (f.name, f.unit, f.scale, f.description)).collect())
+fn features(of: &Bound<'_, PyAny>) -> PyResult<Vec<(&'static str, &'static str, f64, &'static str)>> {
+    let layout = if of.is_instance_of::<PyDict>() { valid_config_from(Some(of))?.layout() } else { Layout { mode: from_python(of, "observation")?, ..Layout::default() } };
+    Ok(layout.features().iter().map(|f| (f.name, f.unit, f.scale, f.description)).collect())
 }
 
 /// The default configuration as a dict.

@@ -73,6 +73,12 @@ impl<'a, L: Real> Lane<'a, L> {
         if L::mask_lane(r.ideal_actuators, self.j) { r.command.lane(self.j) } else { r.lag.lane(self.j) }
     }
 
+    /// The mean of the commands still in follower `i`'s dead time (the command it holds without
+    /// one).
+    pub fn pending(&self, i: usize) -> Command {
+        self.env().actuators[i].pending_mean().unwrap_or_else(|| self.command(i))
+    }
+
     /// What follower `i`'s controller may read: its sensors, observers and V2V.
     pub fn input(&self, i: usize) -> ControllerInput {
         let meas = self.sim.rows[i].held.lane(self.j);

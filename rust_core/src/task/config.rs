@@ -23,7 +23,8 @@ use crate::sensing::sensors::SensorParams;
 use crate::sensing::v2v::V2vParams;
 use crate::sim::platoon::{FollowerParams, PlatoonParams};
 use crate::sim::{Sim, SimParams, TimingParams};
-use crate::task::observation::ObservationMode;
+use crate::task::action::{ActionParams, ResidualParams, check_residual};
+use crate::task::observation::{Layout, ObservationMode};
 use crate::task::randomize::RandomizeParams;
 use crate::task::reward::RewardParams;
 use crate::task::termination::TerminationParams;
@@ -68,6 +69,10 @@ pub struct Config {
     pub v2v: V2vParams,
     /// What the agent observes.
     pub observation: ObservationMode,
+    /// What the agent's action commands (the command itself by default, or its rate).
+    pub action: ActionParams,
+    /// A base controller the agent's action is added to (none by default).
+    pub residual: Option<ResidualParams>,
 }
 
 impl Config {
@@ -90,6 +95,11 @@ impl Config {
         self.randomize.validate("randomize")?;
         self.platoon.validate("platoon", self.spacing.standstill_gap, &self.vehicle)?;
         self.v2v.validate("v2v", self.timing.physics_hz)?;
+        self.action.validate("action")?;
+        if let Some(r) = &self.residual {
+            r.validate("residual")?;
+        }
+        check_residual(self.residual.as_ref(), self.platoon.agent_index != Some(0))?;
         if self.vehicle.tire_model == TireModel::Linear {
             if self.road.sets_friction() {
                 let name = if self.road.friction.is_some() { "friction" } else { "surface" };
@@ -108,6 +118,11 @@ impl Config {
     /// drive: the nominal `vehicle` with `controller.model`'s overrides.
     pub fn controller_vehicle(&self) -> VehicleParams {
         self.controller.model.over(&self.vehicle)
+    }
+
+    /// What the observation holds: the mode's features, then the configured extras.
+    pub fn layout(&self) -> Layout {
+        Layout { mode: self.observation, actuators: self.actuators.observed, residual: self.residual.is_some() }
     }
 
     /// The simulation's sections: rates, the leader's car, the road's adhesion, the observers and

@@ -34,8 +34,16 @@ pub struct FollowerEpisode {
     pub terms: RewardTerms,
     /// Why this follower ended the episode, if it did.
     pub reason: Option<TerminationReason>,
-    /// The state of its controller, if no agent drives it.
+    /// The state of its controller, if no agent drives it, or of the residual base under the
+    /// agent's action.
     pub pilot: Option<ControllerState>,
+    /// The agent's own last action (before a residual adds it to the base's; in `"rate"` mode the
+    /// command it integrated to). The last action without either.
+    #[serde(default)]
+    pub own_action: [f64; 2],
+    /// The residual base's action in the last step (zeros without one).
+    #[serde(default)]
+    pub base_action: [f64; 2],
 }
 
 /// The task's own per-episode state (the cars' lives in [`crate::sim::SimState`]).

@@ -9,7 +9,7 @@ use crate::task::termination::TerminationReason;
 
 /// Names of the per-step diagnostics, in the order of [`info_row`]. SI units,
 /// angles in rad; `*_true` are the plant's exact values, `*_est` the observers'.
-pub const INFO_FIELDS: [&str; 43] = [
+pub const INFO_FIELDS: [&str; 45] = [
     "t",
     "gap",
     "desired_gap",
@@ -52,6 +52,8 @@ pub const INFO_FIELDS: [&str; 43] = [
     "psi_r_dot_error",
     "yaw_rate_leader_error",
     "observers_converged",
+    "base_torque",
+    "base_steering",
     "termination_code",
 ];
 
@@ -60,8 +62,10 @@ pub const INFO_LEN: usize = INFO_FIELDS.len();
 
 /// The diagnostics of [`INFO_FIELDS`] of a follower in state `t`, in order: what its observers
 /// estimate (`e`), what its actuators apply (`cmd`), the step's jerk and steering rate and the
-/// follower's own termination reason; `spacing` gives the desired gap.
-pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command, jerk: f64, steering_rate: f64, reason: Option<TerminationReason>) -> [f64; INFO_LEN] {
+/// follower's own termination reason; `spacing` gives the desired gap, `base` a residual base
+/// controller's action in the step (zeros without one).
+#[allow(clippy::too_many_arguments)] // one row of diagnostics from every stage's piece
+pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command, jerk: f64, steering_rate: f64, base: [f64; 2], reason: Option<TerminationReason>) -> [f64; INFO_LEN] {
     let gap = t.gap();
     let desired = spacing.desired_gap(t.follower.vx);
     let closing = t.rates.dxr; // dxr' > 0: the gap shrinks
@@ -109,6 +113,8 @@ pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command,
         e.psi_r_dot - t.rates.psi_r,
         e.yaw_rate_leader - rl,
         e.converged.iter().filter(|&&c| c).count() as f64,
+        base[0],
+        base[1],
         reason.map_or(0.0, |r| r.code() as f64),
     ]
 }

@@ -29,10 +29,10 @@ use crate::model::vehicle::{Command, VehicleParams, VehicleState};
 use crate::road::RoadOutline;
 use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, line_up};
 use crate::sim::{Lane, Sim, SimState, Truth};
-use crate::task::action::{action_to_command, clip, command_to_action};
+use crate::task::action::{action_to_command, command_to_action};
 use crate::task::episode::{Draw, EpisodeState, FollowerEpisode, noise_seed, nominal_vehicle};
 use crate::task::info::{INFO_LEN, info_row};
-use crate::task::observation::{ObservationMode, scale_into, values};
+use crate::task::observation::{Extras, ObservationMode, extras_into, scale_into, values};
 use crate::task::randomize::EpisodeParams;
 use crate::task::reward::{RewardTerms, step_terms, string_terms};
 use crate::task::termination::{TerminationReason, decide};
@@ -93,6 +93,8 @@ pub(crate) struct TaskCore {
     truth: Vec<Truth>,
     /// The controllers of the followers no agent drives.
     pilots: Vec<Option<Pilot>>,
+    /// The residual base controllers under the agents' actions (`residual`), per follower.
+    bases: Vec<Option<Pilot>>,
     /// The commands of the current step (scratch).
     cmds: Vec<Command>,
     /// Each follower's action, controller state and steering before the current step (scratch).
@@ -105,6 +107,8 @@ pub(crate) struct TaskCore {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Plan {
     action: [f64; 2],
+    own: [f64; 2],
+    base: [f64; 2],
     pilot: Option<ControllerState>,
     steering: f64,
 }
@@ -271,9 +275,9 @@ impl Task {
         self.observe_row(self.primary(), out);
     }
 
-    /// Writes follower `i`'s observation into `out[..mode.len()]`.
+    /// Writes follower `i`'s observation into `out[..layout.len()]` (see [`Config::layout`]).
     pub fn observe_row(&self, i: usize, out: &mut [f32]) {
-        self.core.observe_as(self.sim.env(), i, self.core.cfg.observation, out);
+        self.core.observe_row(self.sim.env(), i, out);
     }
 
     /// Writes follower `i`'s privileged (`"full"`) observation into `out[..16]`, whatever the
@@ -315,7 +319,7 @@ impl Task {
         if st.episode.followers.len() != n || st.sim.followers.len() != n {
             return Err(Error::State(format!("the state is of {} followers, this env has {n}", st.episode.followers.len())));
         }
-        if st.episode.followers.iter().zip(&core.pilots).any(|(f, p)| f.pilot.is_some() != matches!(p, Some(Pilot::Sliding(_))))
+        if st.episode.followers.iter().enumerate().any(|(i, f)| f.pilot.is_some() != core.keeps_state(i))
             || st.episode.trails.len() != core.st.trails.len()
             || st.episode.trails.iter().zip(&core.st.trails).any(|(a, b)| a.is_some() != b.is_some())
         {
@@ -396,6 +400,7 @@ impl TaskCore {
         let mut truth = vec![Truth::default(); n];
         sim.truths(&mut truth);
         let pilots: Vec<Option<Pilot>> = (0..n).map(|i| Self::pilot(cfg, i)).collect();
+        let bases: Vec<Option<Pilot>> = (0..n).map(|i| Self::base(cfg, i)).collect();
         let followers = (0..n)
             .map(|i| FollowerEpisode {
                 last_action: [0.0; 2],
@@ -404,7 +409,9 @@ impl TaskCore {
                 steering_rate: 0.0,
                 terms: RewardTerms::default(),
                 reason: None,
-                pilot: pilots[i].as_ref().and_then(Pilot::initial_state),
+                pilot: pilots[i].as_ref().or(bases[i].as_ref()).and_then(Pilot::initial_state),
+                own_action: [0.0; 2],
+                base_action: [0.0; 2],
             })
             .collect();
         let trails = if cfg.platoon.steering == AutopilotSteering::Trail && pilots.iter().any(Option::is_some) {
@@ -422,6 +429,7 @@ impl TaskCore {
             st,
             truth,
             pilots,
+            bases,
             cmds: vec![Command::default(); n],
             plan: vec![Plan::default(); n],
             string: vec![0.0; n],
@@ -442,6 +450,28 @@ impl TaskCore {
         }
         let believed = cfg.controller.model.over(&nominal_vehicle(cfg, i));
         Some(Pilot::new(cfg.platoon.controller, &cfg.controller, cfg.spacing, believed, cfg.timing.control_dt()))
+    }
+
+    /// The residual base of follower `i`, if an agent drives it over one: `residual.base` on the
+    /// car it believes it drives, steering by its own law.
+    fn base(cfg: &Config, i: usize) -> Option<Pilot> {
+        let r = cfg.residual.as_ref().filter(|_| cfg.platoon.is_agent(i))?;
+        let believed = cfg.controller.model.over(&nominal_vehicle(cfg, i));
+        Some(Pilot::new(r.base.autopilot(), &cfg.controller, cfg.spacing, believed, cfg.timing.control_dt()))
+    }
+
+    /// Whether follower `i`'s episode state holds a controller's state (a sliding-mode autopilot
+    /// or residual base).
+    fn keeps_state(&self, i: usize) -> bool {
+        matches!(self.pilots[i].as_ref().or(self.bases[i].as_ref()), Some(Pilot::Sliding(_)))
+    }
+
+    /// The residual base's action for follower `i` now, from `sim`, if it has one (normalized
+    /// on its nominal car), and the base's state after it.
+    fn base_action<L: Real>(&self, sim: Lane<'_, L>, i: usize) -> Option<([f64; 2], Option<ControllerState>)> {
+        let b = self.bases[i].as_ref()?;
+        let (cmd, state) = b.step(self.st.followers[i].pilot, &sim.input(i));
+        Some((command_to_action(cmd, &nominal_vehicle(&self.cfg, i)), state))
     }
 
     /// The configuration, as given.
@@ -496,22 +526,31 @@ impl TaskCore {
     /// decided before anything moves, from `sim`: an error after it leaves the
     /// state as it was.
     pub(crate) fn plan_commands<L: Real>(&mut self, sim: Lane<'_, L>, actions: &[[f64; 2]]) {
-        let cfg = &self.cfg;
+        let dt = self.cfg.timing.control_dt();
         #[allow(clippy::needless_range_loop)] // one follower's pieces across several vectors
         for i in 0..self.cmds.len() {
+            let cfg = &self.cfg;
             let nominal = nominal_vehicle(cfg, i);
-            let (a, pilot) = match &self.pilots[i] {
+            let f = &self.st.followers[i];
+            let plan = match &self.pilots[i] {
                 Some(p) => {
-                    let (cmd, state) = p.step(self.st.followers[i].pilot, &sim.input(i));
+                    let (cmd, state) = p.step(f.pilot, &sim.input(i));
                     let trail = self.st.trails.get_mut(i).and_then(Option::as_mut);
                     let believed = cfg.controller.model.over(&nominal);
                     let cmd = steer_on_trail(trail, &self.truth[i].follower, &cfg.controller, &believed, cmd);
-                    (command_to_action(cmd, &nominal), state)
+                    let a = command_to_action(cmd, &nominal);
+                    Plan { action: a, own: a, base: [0.0; 2], pilot: state, steering: 0.0 }
                 }
-                None => (clip(actions[i]), None),
+                None => {
+                    let own = cfg.action.integrate(f.own_action, actions[i], dt);
+                    match (self.base_action(sim, i), &cfg.residual) {
+                        (Some((base, state)), Some(r)) => Plan { action: r.combine(base, own), own, base, pilot: state, steering: 0.0 },
+                        _ => Plan { action: own, own, base: [0.0; 2], pilot: None, steering: 0.0 },
+                    }
+                }
             };
-            self.cmds[i] = action_to_command(a, &nominal);
-            self.plan[i] = Plan { action: a, pilot, steering: sim.applied(i).steering };
+            self.cmds[i] = action_to_command(plan.action, &nominal);
+            self.plan[i] = Plan { steering: sim.applied(i).steering, ..plan };
         }
     }
 
@@ -549,6 +588,8 @@ impl TaskCore {
             f.steering_rate = (steering - plan.steering) / dt;
             f.prev_accel = truth.accel;
             f.last_action = plan.action;
+            f.own_action = plan.own;
+            f.base_action = plan.base;
             if plan.pilot.is_some() {
                 f.pilot = plan.pilot;
             }
@@ -577,15 +618,28 @@ impl TaskCore {
         scale_into(mode, &v, out);
     }
 
-    /// Writes follower `i`'s observation in the configured mode.
+    /// Writes follower `i`'s observation as configured (the mode's entries, then the
+    /// configured extras) into `out[..layout.len()]`.
     pub(crate) fn observe_row<L: Real>(&self, sim: Lane<'_, L>, i: usize, out: &mut [f32]) {
-        self.observe_as(sim, i, self.cfg.observation, out);
+        let layout = self.cfg.layout();
+        let n = layout.mode.len();
+        self.observe_as(sim, i, layout.mode, out);
+        if layout.len() > n {
+            let nominal = nominal_vehicle(&self.cfg, i);
+            let norm = |c: Command| command_to_action(c, &nominal);
+            let f = &self.st.followers[i];
+            let extras = Extras {
+                actuators: layout.actuators.then(|| [norm(sim.applied(i)), norm(sim.pending(i))]),
+                residual: self.base_action(sim, i).map(|(base, _)| [base, f.own_action]),
+            };
+            extras_into(&extras, &mut out[n..layout.len()]);
+        }
     }
 
     /// Follower `i`'s diagnostics of [`INFO_FIELDS`] from `sim`.
     pub(crate) fn info_row<L: Real>(&self, sim: Lane<'_, L>, i: usize) -> [f64; INFO_LEN] {
         let f = &self.st.followers[i];
-        info_row(&self.cfg.spacing, &self.truth[i], &sim.estimates(i), sim.applied(i), f.jerk, f.steering_rate, f.reason)
+        info_row(&self.cfg.spacing, &self.truth[i], &sim.estimates(i), sim.applied(i), f.jerk, f.steering_rate, f.base_action, f.reason)
     }
 }
 

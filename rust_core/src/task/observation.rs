@@ -79,6 +79,78 @@ const FULL_EXTRA: [Feature; 6] = [
     feat("yaw_accel_leader", "rad/s^2", 0.5, "true leader yaw acceleration rl'"),
 ];
 
+/// Entries after the mode's when `actuators.observed` is set (normalized like the action).
+const ACTUATOR_EXTRA: [Feature; 4] = [
+    feat("applied_torque", "1", 1.0, "torque the actuators apply now, after dead time and lag, normalized like action[0]"),
+    feat("applied_steering", "1", 1.0, "steering the actuators apply now, normalized like action[1]"),
+    feat("dead_time_torque", "1", 1.0, "mean torque command still in the dead time (the last command without one)"),
+    feat("dead_time_steering", "1", 1.0, "mean steering command still in the dead time (the last command without one)"),
+];
+
+/// Entries after those when a `residual` base is configured.
+const RESIDUAL_EXTRA: [Feature; 4] = [
+    feat("base_torque", "1", 1.0, "the residual base controller's torque action for this step"),
+    feat("base_steering", "1", 1.0, "the residual base controller's steering action for this step"),
+    feat("residual_torque", "1", 1.0, "the agent's own previous torque action (before scaling and adding)"),
+    feat("residual_steering", "1", 1.0, "the agent's own previous steering action (before scaling and adding)"),
+];
+
+/// The most entries the configured extras add.
+pub const EXTRA_MAX: usize = ACTUATOR_EXTRA.len() + RESIDUAL_EXTRA.len();
+
+/// The longest observation of any configuration.
+pub const OBS_CAP: usize = OBS_MAX + EXTRA_MAX;
+
+/// What an env's observation holds: its mode's features, then the actuator entries (when
+/// `actuators.observed`), then the residual entries (with a `residual` base).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Layout {
+    /// The mode.
+    pub mode: ObservationMode,
+    /// Whether the actuator entries follow.
+    pub actuators: bool,
+    /// Whether the residual entries follow.
+    pub residual: bool,
+}
+
+impl Layout {
+    /// The features, in order.
+    pub fn features(self) -> Vec<Feature> {
+        let mut f = self.mode.features();
+        if self.actuators {
+            f.extend_from_slice(&ACTUATOR_EXTRA);
+        }
+        if self.residual {
+            f.extend_from_slice(&RESIDUAL_EXTRA);
+        }
+        f
+    }
+
+    /// Length of the observation vector.
+    #[allow(clippy::len_without_is_empty)] // a layout, not a container
+    pub fn len(self) -> usize {
+        self.mode.len() + if self.actuators { ACTUATOR_EXTRA.len() } else { 0 } + if self.residual { RESIDUAL_EXTRA.len() } else { 0 }
+    }
+}
+
+/// The extra entries' values (already normalized): the actuators' `[applied, pending]` and the
+/// residual's `[base, own]` actions, each where the layout has them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Extras {
+    /// Applied torque and steering, then the dead time's pending mean.
+    pub actuators: Option<[[f64; 2]; 2]>,
+    /// The base's action for this step, then the agent's own previous action.
+    pub residual: Option<[[f64; 2]; 2]>,
+}
+
+/// Writes `extras` into `out` (the slice after the mode's entries), clipped like every entry.
+pub fn extras_into(extras: &Extras, out: &mut [f32]) {
+    let vals = extras.actuators.into_iter().chain(extras.residual).flatten().flatten();
+    for (o, x) in out.iter_mut().zip(vals) {
+        *o = if x.is_finite() { x.clamp(-OBS_BOUND, OBS_BOUND) as f32 } else { 0.0 };
+    }
+}
+
 impl ObservationMode {
     /// The features after the common ten, which depend on the mode.
     fn extra(self) -> &'static [Feature] {

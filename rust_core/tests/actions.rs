@@ -1,0 +1,160 @@
+//! The action modes: a residual on a base controller that runs inside the step, the rate mode,
+//! and the observed actuators; each against what it must equal, and its bad input.
+
+use carfollow_core::control::autopilot::{Autopilot, Pilot};
+use carfollow_core::leader::ScenarioName;
+use carfollow_core::task::action::{ActionMode, ResidualBase, ResidualParams, command_to_action};
+use carfollow_core::task::info::{INFO_FIELDS, INFO_LEN};
+use carfollow_core::task::observation::{OBS_CAP, OBS_MAX};
+use carfollow_core::{Config, Task};
+
+fn info(task: &Task, name: &str) -> f64 {
+    task.info_values()[INFO_FIELDS.iter().position(|f| *f == name).unwrap()]
+}
+
+fn observe(task: &Task) -> Vec<f32> {
+    let mut obs = [0f32; OBS_CAP];
+    let n = task.config().layout().len();
+    task.observe(&mut obs[..n]);
+    obs[..n].to_vec()
+}
+
+#[test]
+fn residual_with_zero_action_is_its_base_controller() {
+    // A zero residual drives exactly as the base controller stepped by hand on the same input,
+    // for each base; the observation previews the base's action and info reports it.
+    for (base, kind) in [(ResidualBase::Smc, Autopilot::Smc), (ResidualBase::Pd, Autopilot::Pd), (ResidualBase::Idm, Autopilot::Idm)] {
+        let plain = Config { scenario: ScenarioName::StopAndGo, ..Default::default() };
+        let residual = Config { residual: Some(ResidualParams { base, scale: 0.3 }), ..plain.clone() };
+        let mut by_hand = Task::new(&plain, 3).unwrap();
+        let mut inside = Task::new(&residual, 3).unwrap();
+        let pilot = Pilot::new(kind, &plain.controller, plain.spacing, plain.controller_vehicle(), plain.timing.control_dt());
+        let mut state = pilot.initial_state();
+        assert_eq!(observe(&inside).len(), OBS_MAX + 4);
+        for k in 0..1500 {
+            let (cmd, next) = pilot.step(state, &by_hand.input());
+            state = next;
+            let a = command_to_action(cmd, &plain.vehicle);
+            let preview = observe(&inside);
+            assert_eq!(&preview[OBS_MAX..OBS_MAX + 2], &[a[0] as f32, a[1] as f32], "{base:?} preview, step {k}");
+            let o1 = by_hand.step(a).unwrap();
+            let o2 = inside.step([0.0, 0.0]).unwrap();
+            assert_eq!(o1, o2, "{base:?} step {k}");
+            assert_eq!(by_hand.state().sim, inside.state().sim, "{base:?} step {k}");
+            assert_eq!([info(&inside, "base_torque"), info(&inside, "base_steering")], a);
+            assert_eq!(info(&by_hand, "base_torque"), 0.0);
+            if o1.terminated || o1.truncated {
+                break;
+            }
+        }
+    }
+}
+
+#[test]
+fn residual_adds_the_scaled_action_and_clips() {
+    let cfg = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5 }), ..Default::default() };
+    let mut task = Task::new(&cfg, 0).unwrap();
+    for _ in 0..50 {
+        task.step([0.2, -0.1]).unwrap();
+    }
+    let base = [info(&task, "base_torque"), info(&task, "base_steering")];
+    let applied = task.row_action(0);
+    assert_eq!(applied, [(base[0] + 0.1).clamp(-1.0, 1.0), (base[1] - 0.05).clamp(-1.0, 1.0)]);
+    let obs = observe(&task);
+    assert_eq!(&obs[OBS_MAX + 2..], &[0.2, -0.1], "the agent's own action is observed");
+    task.step([5.0, 0.0]).unwrap();
+    assert!(task.row_action(0)[0] <= 1.0, "the command is clipped after adding");
+}
+
+#[test]
+fn rate_mode_bounds_the_command_rate() {
+    let mut cfg = Config::default();
+    cfg.action.mode = ActionMode::Rate;
+    cfg.action.torque_rate = 2.0;
+    cfg.action.steering_rate = 0.5;
+    let dt = cfg.timing.control_dt();
+    let mut task = Task::new(&cfg, 0).unwrap();
+    let mut prev = [0.0, 0.0];
+    for k in 0..50 {
+        let a = if k < 30 { [1.0, -1.0] } else { [-3.0, 0.0] };
+        task.step(a).unwrap();
+        let now = task.row_action(0);
+        assert!((now[0] - prev[0]).abs() <= 2.0 * dt + 1e-12 && (now[1] - prev[1]).abs() <= 0.5 * dt + 1e-12, "step {k}");
+        prev = now;
+    }
+    // 30 steps at full rate from 0, then 20 back at the (clipped) full rate.
+    assert!((prev[0] - (30.0 - 20.0) * 2.0 * dt).abs() < 1e-12, "{prev:?}");
+    assert!((prev[1] + 30.0 * 0.5 * dt).abs() < 1e-12);
+    // The default mode is the clipped action, unchanged.
+    let mut plain = Task::new(&Config::default(), 0).unwrap();
+    plain.step([0.3, 7.0]).unwrap();
+    assert_eq!(plain.row_action(0), [0.3, 1.0]);
+}
+
+#[test]
+fn observed_actuators_report_the_lag_and_the_dead_time() {
+    let mut cfg = Config::default();
+    cfg.actuators.torque_lag = 0.3;
+    cfg.actuators.dead_time = 0.05;
+    cfg.actuators.observed = true;
+    let mut task = Task::new(&cfg, 0).unwrap();
+    assert_eq!(observe(&task).len(), OBS_MAX + 4);
+    assert_eq!(&observe(&task)[OBS_MAX..], &[0.0; 4]);
+    for _ in 0..3 {
+        task.step([0.5, 0.0]).unwrap();
+    }
+    let obs = observe(&task);
+    // 30 ms into a 50 ms dead time: nothing has reached the lag yet; the line holds 30 ms of
+    // 0.5 among 50 ms.
+    assert_eq!(obs[OBS_MAX], 0.0);
+    assert!((obs[OBS_MAX + 2] - 0.5 * 30.0 / 50.0).abs() < 1e-6, "{obs:?}");
+    for _ in 0..100 {
+        task.step([0.5, 0.0]).unwrap();
+    }
+    let obs = observe(&task);
+    let torque = info(&task, "torque") / cfg.vehicle.torque_max;
+    assert!((obs[OBS_MAX] as f64 - torque).abs() < 1e-6 && torque > 0.4 && torque < 0.5, "{obs:?}");
+    assert_eq!(obs[OBS_MAX + 2], 0.5);
+    // Without a dead time the pending entries are the command held.
+    let mut cfg = Config::default();
+    cfg.actuators.observed = true;
+    let mut task = Task::new(&cfg, 0).unwrap();
+    task.step([0.25, -0.5]).unwrap();
+    assert_eq!(&observe(&task)[OBS_MAX..], &[0.25, -0.5, 0.25, -0.5]);
+    assert_eq!(INFO_LEN, INFO_FIELDS.len());
+}
+
+#[test]
+fn bad_action_sections_name_the_field_and_range() {
+    let e = Config::from_json(r#"{"residual": {"base": "smc", "scale": 0}}"#).unwrap_err().to_string();
+    assert_eq!(e, "residual.scale = 0 is out of range; allowed: (0, 2]");
+    let e = Config::from_json(r#"{"residual": {"base": "lqr"}}"#).unwrap_err().to_string();
+    assert!(e.contains("residual.base") && e.contains("smc") && e.contains("idm"), "{e}");
+    let e = Config::from_json(r#"{"action": {"mode": "rate", "torque_rate": -1}}"#).unwrap_err().to_string();
+    assert_eq!(e, "action.torque_rate = -1 is out of range; allowed: (0, 1000]");
+    let e = Config::from_json(r#"{"action": {"mode": "jerk"}}"#).unwrap_err().to_string();
+    assert!(e.contains("action.mode") && e.contains("rate"), "{e}");
+    let e = Config::from_json(r#"{"residual": {"base": "pd"}, "platoon": {"followers": 3, "agent_index": 0}}"#).unwrap_err().to_string();
+    assert!(e.contains("residual.base") && e.contains("no agent"), "{e}");
+    let cfg = Config::from_json(r#"{"residual": {"base": "idm"}}"#).unwrap();
+    assert_eq!(cfg.residual.unwrap().scale, 0.5);
+}
+
+#[test]
+fn residual_state_survives_snapshots() {
+    let cfg = Config { scenario: ScenarioName::Random, residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.3 }), ..Default::default() };
+    let mut a = Task::new(&cfg, 11).unwrap();
+    for _ in 0..200 {
+        a.step([0.1, 0.05]).unwrap();
+    }
+    let snap = a.state();
+    let mut b = Task::new(&cfg, 99).unwrap();
+    b.set_state(snap).unwrap();
+    for _ in 0..200 {
+        assert_eq!(a.step([-0.1, 0.0]).unwrap(), b.step([-0.1, 0.0]).unwrap());
+    }
+    assert_eq!(a.state(), b.state());
+    // A residual's state does not restore into an env without one.
+    let mut plain = Task::new(&Config { scenario: ScenarioName::Random, ..Default::default() }, 0).unwrap();
+    assert!(plain.set_state(a.state()).is_err());
+}

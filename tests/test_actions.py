@@ -1,0 +1,144 @@
+"""The agent's action and observation options through every Python interface: residual policies on
+a base controller that runs in Rust, the rate mode, observed actuators; the training presets and
+the split of a model's env kwargs into the agent's and the world's."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import carfollow
+from carfollow.errors import ConfigError
+from carfollow.evaluation import split_agent
+from carfollow.sb3 import CarFollowSB3VecEnv
+from carfollow.training import defaults
+
+RESIDUAL = {"base": "smc", "scale": 0.4}
+LAGS = {"torque_lag": 0.3, "dead_time": 0.05, "observed": True}
+EXTRAS = ["applied_torque", "applied_steering", "dead_time_torque", "dead_time_steering"]
+RESIDUAL_EXTRAS = ["base_torque", "base_steering", "residual_torque", "residual_steering"]
+
+
+def names(env: object) -> list[str]:
+    return [f[0] for f in env.unwrapped.features]  # type: ignore[attr-defined]
+
+
+def test_extras_extend_the_observation_in_a_documented_order() -> None:
+    env = gym.make("carfollow/Random-v0", residual=RESIDUAL, actuators=LAGS)
+    assert names(env)[17:] == EXTRAS + RESIDUAL_EXTRAS
+    assert env.observation_space.shape == (25,)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (25,) and env.observation_space.contains(obs)
+    assert [f[0] for f in carfollow.features({"observation": "measured", "residual": RESIDUAL})][10:] == RESIDUAL_EXTRAS
+    # The default observation is unchanged.
+    assert len(carfollow.features("estimated")) == 17
+    assert gym.make("carfollow/Random-v0").observation_space.shape == (17,)
+
+
+def test_a_zero_residual_drives_like_its_base_and_reports_it() -> None:
+    env = gym.make("carfollow/StopAndGo-v0", residual=RESIDUAL)
+    ref = gym.make("carfollow/StopAndGo-v0")
+    policy = carfollow.SlidingModePolicy(ref)
+    obs, _ = env.reset(seed=1)
+    r_obs, _ = ref.reset(seed=1)
+    for _ in range(400):
+        preview = obs[17:19].copy()
+        obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+        action, _ = policy.predict(r_obs)
+        r_obs, r_ref, *_ = ref.step(action)
+        # The base's action, previewed in the observation, is the one applied.
+        np.testing.assert_allclose([info["base_torque"], info["base_steering"]], preview, atol=1e-6)
+        # The reference in Python reads float32 observations; the base in Rust the exact input.
+        assert abs(info["gap"] - ref.unwrapped._core.info()["gap"]) < 0.05
+        assert not term
+    assert "base_torque" in carfollow.INFO_FIELDS
+
+
+def test_vector_and_sb3_envs_match_the_single_env() -> None:
+    kwargs = {"residual": {"base": "pd", "scale": 0.3}, "action": {"mode": "rate"}, "actuators": LAGS}
+    single = carfollow.make("carfollow/Random-v0", **kwargs)
+    vec = gym.make_vec("carfollow/Random-v0", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
+    sb3 = CarFollowSB3VecEnv.from_id("carfollow/Random-v0", 3, **kwargs)
+    assert vec.single_observation_space.shape == (25,) and sb3.observation_space.shape == (25,)
+    obs, _ = single.reset(seed=5)
+    v_obs, _ = vec.reset(seed=5)
+    sb3.seed(5)
+    s_obs = sb3.reset()
+    np.testing.assert_array_equal(obs, v_obs[0])
+    np.testing.assert_array_equal(obs, s_obs[0])
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = rng.uniform(-1, 1, (3, 2)).astype(np.float32)
+        obs, r, _, _, info = single.step(a[0])
+        v_obs, v_r, _, _, v_info = vec.step(a)
+        s_obs, s_r, _, _ = sb3.step(a)
+        np.testing.assert_array_equal(obs, v_obs[0])
+        np.testing.assert_array_equal(obs, s_obs[0])
+        assert r == v_r[0] and np.float32(r) == s_r[0]  # SB3's rewards are float32
+        assert info["base_torque"] == v_info["base_torque"][0]
+
+
+def test_platoon_agents_act_on_a_residual() -> None:
+    env = carfollow.make("carfollow/Platoon-v0", residual=RESIDUAL, actuators=LAGS)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (25,)
+    for _ in range(50):
+        obs, *_ = env.step(np.zeros(2, np.float32))
+    assert np.isfinite(obs).all()
+    par = carfollow.platoon_env(3, residual=RESIDUAL)
+    obs, _ = par.reset(seed=0)
+    assert all(o.shape == (21,) for o in obs.values())
+    out = par.step({a: np.zeros(2, np.float32) for a in par.agents})
+    assert all(np.isfinite(o).all() for o in out[0].values())
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"residual": {"base": "smc", "scale": 3}}, "residual.scale = 3 is out of range; allowed: (0, 2]"),
+        ({"residual": {"base": "mpc"}}, "residual.base"),
+        ({"residual": {"scale": 0.5}}, "residual"),
+        (
+            {"action": {"mode": "rate", "steering_rate": 0}},
+            "action.steering_rate = 0 is out of range; allowed: (0, 1000]",
+        ),
+        ({"action": {"mode": "jerk"}}, "action.mode"),
+        ({"actuators": {"observed": "yes"}}, "actuators.observed"),
+    ],
+)
+def test_bad_action_options_name_the_field(kwargs: dict[str, object], message: str) -> None:
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        gym.make("carfollow/Random-v0", **kwargs)
+
+
+def test_a_platoon_without_an_agent_refuses_a_residual() -> None:
+    with pytest.raises(ConfigError, match="residual.base: a residual adds to an agent's action, and no agent drives"):
+        carfollow.features({"platoon": {"followers": 3, "agent_index": 0}, "residual": RESIDUAL})
+
+
+def test_a_models_env_kwargs_split_into_the_agents_and_the_worlds() -> None:
+    trained = {
+        "timing": {"control_hz": 20},
+        "residual": RESIDUAL,
+        "action": {"mode": "rate"},
+        "actuators": {"torque_lag": 0.2, "observed": True},
+        "randomize": {"mass": [1300, 2000]},
+    }
+    agent, world = split_agent(trained)
+    assert agent == {
+        "timing": {"control_hz": 20},
+        "residual": RESIDUAL,
+        "action": {"mode": "rate"},
+        "actuators": {"observed": True},
+    }
+    assert world == {"actuators": {"torque_lag": 0.2}, "randomize": {"mass": [1300, 2000]}}
+
+
+def test_the_fast_preset_and_its_errors() -> None:
+    s = defaults("ppo", preset="fast")
+    assert s["n_envs"] == 128 and s["hyperparameters"]["batch_size"] == 2048
+    assert s["hyperparameters"]["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "vf": [64, 64]}
+    assert s["hyperparameters"]["gamma"] == defaults("ppo")["hyperparameters"]["gamma"]
+    with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast"):
+        defaults("ppo", preset="turbo")
