@@ -3,6 +3,7 @@
     python baselines/benchmark.py [--seconds 3] [--json results/benchmark.json] [--update-readme]
     python baselines/benchmark.py --sampling [--seconds 3] [--update-readme]
     python baselines/benchmark.py --controllers [--seconds 3] [--update-readme]
+    python baselines/benchmark.py --training [--seconds 60] [--update-readme]
 
 Cases: one env through ``gym.make``; Gymnasium's ``SyncVectorEnv`` over 16 envs; the native
 vector env (Rust batch, GIL released) at 1, 64 and 1024 envs; highway-env's
@@ -20,6 +21,11 @@ SB3's rollout collection (``PPO.collect_rollouts`` into its buffer, over
 remote RLlib env runners (Ray actors, native batch; two sample at once), their episodes sent
 back to this process as training does, once with every key of the env's info (RLlib ships each
 step's info with its episodes; ``carfollow.rllib`` keeps only ``termination_reason`` by default).
+
+``--training`` (the ``rl`` extra) measures PPO training end to end, as ``baselines/train.py``
+runs it (rollouts with the policy in the loop, the updates, the periodic evaluation every 100 k
+steps on 8 episodes), ``--seconds`` of it with the defaults and as many with the ``fast`` preset
+(``carfollow.training.PRESETS``), and reports env-steps per second and the ratio to the defaults.
 
 ``--controllers`` measures the built-in controllers' wall time per control step (one
 ``predict`` on one env of ``Random-v0``, resets included): mean and 99th percentile against
@@ -47,6 +53,7 @@ README = Path(__file__).resolve().parent.parent / "README.md"
 MARK_BEGIN, MARK_END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
 SAMPLING_BEGIN, SAMPLING_END = "<!-- sampling:begin -->", "<!-- sampling:end -->"
 CONTROLLERS_BEGIN, CONTROLLERS_END = "<!-- controllers:begin -->", "<!-- controllers:end -->"
+TRAINING_BEGIN, TRAINING_END = "<!-- training:begin -->", "<!-- training:end -->"
 
 
 def _timed(step: Callable[[], int], seconds: float) -> float:
@@ -162,6 +169,29 @@ def sampling(seconds: float) -> dict[str, float]:
     return results
 
 
+def training(seconds: float) -> dict[str, float]:
+    """End-to-end PPO training throughput (``carfollow.training.train``: rollouts with the
+    policy in the loop, updates and the periodic evaluation, every 100 k steps on 8 episodes)
+    for ``seconds`` each, with the defaults and with the ``fast`` preset, in this run."""
+    import tempfile
+
+    from carfollow.training import defaults, train
+
+    results: dict[str, float] = {}
+    for label, preset in (("defaults", None), ("fast", "fast")):
+        s = defaults("ppo", preset=preset)
+        hp = s["hyperparameters"]
+        net = "x".join(map(str, hp["policy_kwargs"]["net_arch"]["pi"]))
+        with tempfile.TemporaryDirectory() as tmp:
+            path = train(s, 10**12, 0, Path(tmp), 100_000, 8, 10**12, False, False, max_seconds=seconds)
+            meta = json.loads(path.with_suffix(".json").read_text())
+        samples = hp["n_steps"] * s["n_envs"]
+        name = (f"PPO {label} ({s['n_envs']} envs, {net} nets, {samples} samples x {hp['n_epochs']} epochs "
+                f"in minibatches of {hp['batch_size']}, lr {hp['learning_rate']:g})")  # fmt: skip
+        results[name] = meta["timesteps"] / meta["train_seconds"]
+    return results
+
+
 def controllers(seconds: float) -> str:
     """Wall time per control step of each built-in controller, as a markdown table."""
     from carfollow.policies import MPCPolicy, make_policy
@@ -208,11 +238,16 @@ def main() -> None:
     p.add_argument("--update-readme", action="store_true", help="replace the README's benchmark table")
     p.add_argument("--sampling", action="store_true", help="samplers with the policy in the loop: SB3 and RLlib")
     p.add_argument("--controllers", action="store_true", help="the built-in controllers' time per control step")
+    p.add_argument("--training", action="store_true", help="PPO training end to end: the defaults and the fast preset")
     args = p.parse_args()
     results: dict[str, float] = {}
     if args.controllers:
         md = controllers(args.seconds)
         begin, end = CONTROLLERS_BEGIN, CONTROLLERS_END
+    elif args.training:
+        results = training(args.seconds)
+        md = table(results, next(iter(results)))
+        begin, end = TRAINING_BEGIN, TRAINING_END
     elif args.sampling:
         results = sampling(args.seconds)
         md = table(results, next(iter(results)))

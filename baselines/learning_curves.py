@@ -2,11 +2,18 @@
 
     python baselines/learning_curves.py 'PPO=runs/ppo/seed*' 'PPO + DR=runs/ppo_dr/seed*' --out docs/learning_curves.png
 
+    python baselines/learning_curves.py --time 'defaults=runs/ppo_default/seed*' 'fast=runs/ppo/seed*' \
+        --out docs/training_speed.png
+
 Each ``LABEL=GLOB`` names the run directories of one policy (written by ``baselines/train.py``:
 ``evaluations.npz`` and ``model.json``). One panel per policy: the median over seeds of the
 periodic evaluation's mean return, the band between the lowest and the highest seed, each seed
 thin, and the sliding-mode reference's return on the same evaluation episodes (dashed). Writes
 the figure and, beside it, a CSV of the median, minimum and maximum at every evaluation.
+
+``--time`` draws every policy in one pair of panels instead, against environment steps and
+against wall-clock seconds of training (the runs' ``eval_times.csv``), to compare training
+configurations by the time they take.
 """
 
 from __future__ import annotations
@@ -34,17 +41,68 @@ def load(pattern: str) -> tuple[np.ndarray, np.ndarray, float | None]:
     return steps, returns, reference
 
 
+def seconds(pattern: str, n: int) -> np.ndarray:
+    """The (seeds x evaluations) wall-clock seconds of the runs' first ``n`` evaluations."""
+    runs = sorted(Path(p) for p in glob.glob(pattern) if (Path(p) / "evaluations.npz").exists())
+    out = []
+    for r in runs:
+        path = r / "eval_times.csv"
+        if not path.exists():
+            raise SystemExit(f"{r} has no eval_times.csv (trained before it was written): --time needs it")
+        out.append(np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)[:n, 1])
+    return np.stack(out)
+
+
+def overlay(
+    groups: dict[str, tuple[np.ndarray, np.ndarray, float | None]], patterns: dict[str, str], out: Path
+) -> None:
+    """Every policy in two panels: return against env-steps and against seconds."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    ax_steps, ax_time = fig.subplots(1, 2, sharey=True)
+    rows = []
+    for k, (label, (steps, returns, reference)) in enumerate(groups.items()):
+        color = f"C{k}"
+        t = seconds(patterns[label], len(steps))
+        med, lo, hi = np.median(returns, axis=0), returns.min(axis=0), returns.max(axis=0)
+        t_med = np.median(t, axis=0)
+        for ax, x in ((ax_steps, steps), (ax_time, t_med)):
+            ax.fill_between(x, lo, hi, color=color, alpha=0.15)
+            ax.plot(x, med, color=color, lw=1.8, label=f"{label} (median, min-max of {len(returns)} seeds)")
+        rows += [[label, int(s), float(ts), m, a, b] for s, ts, m, a, b in zip(steps, t_med, med, lo, hi, strict=True)]
+        if reference is not None and k == 0:
+            for ax in (ax_steps, ax_time):
+                ax.axhline(reference, color="tab:red", ls="--", lw=1, label=f"sliding-mode reference ({reference:.1f})")
+    ax_steps.set(xlabel="environment steps", ylabel="evaluation return (s of good driving)")
+    ax_time.set(xlabel="wall-clock seconds of training (median over seeds)")
+    ax_time.set_xscale("log")
+    ax_steps.legend(loc="lower right", fontsize=8)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    with out.with_suffix(".csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["policy", "timesteps", "median_seconds", "median_return", "min_return", "max_return"])
+        w.writerows(rows)
+    print(f"wrote {out} and {out.with_suffix('.csv')}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", metavar="LABEL=GLOB", help="a policy's run directories")
     p.add_argument("--out", type=Path, default=Path("results/learning_curves.png"))
+    p.add_argument("--time", action="store_true", help="one pair of panels: against env-steps and against seconds")
     args = p.parse_args()
-    groups = {}
+    groups, patterns = {}, {}
     for spec in args.runs:
         label, sep, pattern = spec.partition("=")
         if not sep:
             raise SystemExit(f"expected LABEL=GLOB, got {spec!r}")
         groups[label] = load(pattern)
+        patterns[label] = pattern
+    if args.time:
+        overlay(groups, patterns, args.out)
+        return
 
     from matplotlib.figure import Figure
 

@@ -3,6 +3,7 @@ batch (``carfollow.CarFollowSB3VecEnv``).
 
     python baselines/train.py --algo ppo --env carfollow/Random-v0 --timesteps 8000000 --out runs/ppo
     python baselines/train.py --algo ppo --config hp.yaml --set learning_rate=1e-4 --set n_epochs=5
+    python baselines/train.py --preset fast --domain-randomization --timesteps 5000000 --out runs/ppo_dr
 
 Writes into ``--out``: ``model.zip`` and ``model.json`` (algorithm, env id and kwargs, the
 effective env configuration, hyperparameters, seed, time), ``checkpoints/``, the periodic
@@ -14,7 +15,8 @@ the agent acts at 20 Hz).
 
 A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` (any of the env's
 configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
-``hyperparameters`` (merged over the defaults); ``--domain-randomization`` merges the ranges that
+``hyperparameters`` (merged over the defaults, or over a ``--preset``'s: ``fast`` trains PPO at
+about 50 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
 span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
 ``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
 """
@@ -40,7 +42,9 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
     algo = args.algo or file.get("algo", "ppo")
     if algo not in ALGOS:
         raise SystemExit(f"--algo must be one of {sorted(ALGOS)}, got {algo!r}")
-    s = merge_sections(defaults(algo), file)
+    s = merge_sections(
+        defaults(algo, preset=args.preset or file.get("preset")), {k: v for k, v in file.items() if k != "preset"}
+    )
     s["algo"] = algo
     if args.env:
         s["env"] = args.env
@@ -64,6 +68,7 @@ def main() -> None:
     p.add_argument("--env", choices=list(carfollow.ENV_IDS), help="environment id (default carfollow/Random-v0)")
     p.add_argument("--timesteps", type=int, default=600_000, help="environment steps (default 600000)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", help="a named configuration over the defaults (carfollow.training.PRESETS: ppo 'fast')")
     p.add_argument("--n-envs", type=int, help="envs in the batch (default per algorithm)")
     p.add_argument(
         "--domain-randomization",

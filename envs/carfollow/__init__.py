@@ -22,7 +22,16 @@ from carfollow._core import (
 from carfollow.env import CarFollowEnv, make
 from carfollow.errors import ActionError, CarfollowError, ConfigError, ShapeError, StateError
 from carfollow.platoon import PlatoonEnv, PlatoonParallelEnv, platoon_env
-from carfollow.policies import HeadwayPDPolicy, IDMPolicy, MPCPolicy, RandomPolicy, SlidingModePolicy, make_policy
+from carfollow.policies import (
+    HeadwayPDPolicy,
+    IDMPolicy,
+    MPCPolicy,
+    RandomPolicy,
+    SlidingModePolicy,
+    make_policy,
+    pretrained,
+    pretrained_names,
+)
 from carfollow.registration import ENV_IDS, register_envs
 from carfollow.vector import CarFollowVectorEnv
 
@@ -67,6 +76,8 @@ __all__ = [
     "features",
     "make",
     "make_policy",
+    "pretrained",
+    "pretrained_names",
     "platoon_env",
     "register_envs",
     "validate_config",

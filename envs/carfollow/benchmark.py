@@ -36,7 +36,7 @@ from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
 from carfollow.evaluation import RECORDED, SEED0
 from carfollow.metrics import iqm, score, summarize
-from carfollow.policies import POLICIES, SAFETY_SUFFIX, is_model
+from carfollow.policies import POLICIES, PRETRAINED_PREFIX, SAFETY_SUFFIX, is_model, resolve
 from carfollow.registration import env_sections
 
 __all__ = [
@@ -92,13 +92,15 @@ def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
                 raise ConfigError(f"policy {label!r}: no model matches {pattern!r}")
         elif spec in POLICIES or spec == RECORDED:
             runs = [spec]
+        elif spec.startswith(PRETRAINED_PREFIX):
+            runs = [resolve(spec)]
         elif is_model(spec):
             path = Path(spec.rstrip("/"))
             label, runs = path.parent.name or path.stem, [spec]
         else:
             raise ConfigError(
-                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, {RECORDED}, a path to a saved model "
-                "(.zip or .rllib), or LABEL=GLOB"
+                f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, {RECORDED}, pretrained:NAME, "
+                "a path to a saved model (.zip or .rllib), or LABEL=GLOB"
             )
         if filtered:
             label, runs = label + SAFETY_SUFFIX, [r + SAFETY_SUFFIX for r in runs]

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,9 @@ __all__ = [
     "load_model",
     "make_policy",
     "model_env_kwargs",
+    "pretrained",
+    "pretrained_names",
+    "resolve",
 ]
 
 #: The reference controller's internal signals kept in ``SlidingModePolicy.last_trace``.
@@ -289,17 +293,54 @@ SAFETY_SUFFIX = "+safety"
 MODEL_SUFFIXES = (SB3_SUFFIX, RLLIB_SUFFIX)
 
 
+#: The spec prefix of the policies shipped in the package: ``pretrained:NAME``.
+PRETRAINED_PREFIX = "pretrained:"
+_PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+
+
+def pretrained_names() -> list[str]:
+    """The names of the policies shipped in the package (``pretrained:NAME``)."""
+    return sorted(p.stem for p in _PRETRAINED_DIR.glob("*.zip"))
+
+
+def pretrained_path(name: str) -> Path:
+    """The model file of the shipped policy ``name`` (its ``.json`` sidecar beside it holds the
+    command and configuration that trained it)."""
+    path = _PRETRAINED_DIR / f"{name}{SB3_SUFFIX}"
+    if not path.is_file():
+        raise ConfigError(f"pretrained policy {name!r} does not exist; allowed: {', '.join(pretrained_names())}")
+    return path
+
+
+def resolve(spec: str) -> str:
+    """A policy spec with ``pretrained:NAME`` replaced by the shipped model's path (a
+    ``+safety`` suffix kept); any other spec unchanged."""
+    base, filtered = spec.removesuffix(SAFETY_SUFFIX), spec.endswith(SAFETY_SUFFIX)
+    if not base.startswith(PRETRAINED_PREFIX):
+        return spec
+    return str(pretrained_path(base.removeprefix(PRETRAINED_PREFIX))) + (SAFETY_SUFFIX if filtered else "")
+
+
+def pretrained(name: str) -> Any:
+    """The shipped policy ``name`` (``"ppo"``, ``"ppo_dr"``, ``"residual_dr"``; see
+    :func:`pretrained_names`) as a stable-baselines3 model: ``predict(obs, deterministic=True)``
+    on the env it was trained for, which :func:`model_env_kwargs` ``("pretrained:NAME")`` gives
+    (its control rate, observation and action; the world is yours to choose)."""
+    return load_model(str(pretrained_path(name)))
+
+
 def is_model(spec: str) -> bool:
-    """Whether a policy spec is a path to a saved model (by its suffix), filtered or not."""
-    return spec.removesuffix(SAFETY_SUFFIX).rstrip("/").endswith(MODEL_SUFFIXES)
+    """Whether a policy spec is a saved model (a path by its suffix, or ``pretrained:NAME``),
+    filtered or not."""
+    return resolve(spec).removesuffix(SAFETY_SUFFIX).rstrip("/").endswith(MODEL_SUFFIXES)
 
 
 def model_env_kwargs(spec: str) -> dict[str, Any]:
     """The env kwargs a policy acts in: a saved model's training ones (its ``model.json``
     sidecar), else none (the defaults)."""
     import json
-    from pathlib import Path
 
+    spec = resolve(spec)
     if not is_model(spec):
         return {}
     sidecar = Path(spec.removesuffix(SAFETY_SUFFIX).rstrip("/")).with_suffix(".json")
@@ -313,9 +354,8 @@ def load_model(path: str) -> Any:
     """A model saved by ``baselines/train.py`` (or any stable-baselines3 PPO, SAC or TD3 zip),
     or an RLlib policy saved by ``baselines/train_rllib.py`` (a ``.rllib`` directory)."""
     import json
-    from pathlib import Path
 
-    p = Path(path.rstrip("/"))
+    p = Path(resolve(path).rstrip("/"))
     if not p.exists():
         raise ConfigError(f"no model at {path}")
     if p.suffix == RLLIB_SUFFIX:
@@ -340,13 +380,18 @@ def load_model(path: str) -> Any:
 
 
 def make_policy(spec: str, env: Any, seed: int = 0) -> Any:
-    """``"smc"``, ``"idm"``, ``"pd"``, ``"mpc"``, ``"mpc_lag"``, ``"random"`` or a path to a saved
-    model (SB3's ``.zip``, RLlib's ``.rllib``), for ``env``; any of them with ``"+safety"``
+    """``"smc"``, ``"idm"``, ``"pd"``, ``"mpc"``, ``"mpc_lag"``, ``"random"``, a shipped
+    ``"pretrained:NAME"`` or a path to a saved model (SB3's ``.zip``, RLlib's ``.rllib``), for
+    ``env``; any of them with ``"+safety"``
     appended behind the safety filter (:class:`SafetyFilteredPolicy`)."""
+    spec = resolve(spec)
     if spec.endswith(SAFETY_SUFFIX):
         return SafetyFilteredPolicy(make_policy(spec.removesuffix(SAFETY_SUFFIX), env, seed), env)
     if spec in POLICIES:
         return RandomPolicy(env, seed) if spec == "random" else POLICIES[spec](env)
     if is_model(spec):
         return load_model(spec)
-    raise ConfigError(f"policy = {spec!r}; allowed: {', '.join(POLICIES)} or a path to a saved model (.zip or .rllib)")
+    raise ConfigError(
+        f"policy = {spec!r}; allowed: {', '.join(POLICIES)}, pretrained:NAME ({', '.join(pretrained_names())}) "
+        "or a path to a saved model (.zip or .rllib)"
+    )

@@ -24,13 +24,14 @@ from typing import Any
 import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 import carfollow
 from carfollow.env import merge_sections
-from carfollow.evaluation import rollouts
+from carfollow.errors import ConfigError
+from carfollow.evaluation import rollouts, split_agent
 from carfollow.policies import env_config
 from carfollow.registration import env_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
@@ -41,6 +42,7 @@ __all__ = [
     "ENV_KWARGS",
     "EVAL_SEED",
     "FixedSeeds",
+    "PRESETS",
     "defaults",
     "eval_returns",
     "learning_curve",
@@ -102,11 +104,69 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
 }
 
+#: Named configurations over ``DEFAULTS`` (``baselines/train.py --preset NAME``). ``fast``: PPO at
+#: the speed of the env. The defaults' learner dominates their time (2 x 256 networks, 80
+#: minibatches of 512 per 4096 samples); the observation has 17 entries and the command 2, so
+#: 2 x 64 networks suffice, and 128 envs of the native batch fill 8192-sample rollouts that 5
+#: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
+#: the larger step). About 50 k env-steps/s end to end here, 7x the defaults (``baselines/
+#: benchmark.py --training``), and it reaches the defaults' 3 M-step score in under 1 M steps.
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "ppo": {
+        "fast": {
+            "n_envs": 128,
+            "hyperparameters": {
+                "learning_rate": 1e-3,
+                "n_steps": 64,
+                "batch_size": 2048,
+                "n_epochs": 5,
+                "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
+            },
+        },
+    },
+}
+
 #: The env every algorithm trains on unless told otherwise: the agent acts at 20 Hz.
 ENV_KWARGS: dict[str, Any] = {"timing": {"control_hz": 20, "physics_hz": 1000}}
 
 #: Reset seeds of the periodic evaluation episodes (fixed, so the curve compares like with like).
 EVAL_SEED = 20_000
+
+
+class TimedEval(EvalCallback):
+    """SB3's ``EvalCallback`` that also writes, beside ``evaluations.npz``, ``eval_times.csv``:
+    the env-steps and the wall-clock seconds since training started at every evaluation, for
+    curves against time (``baselines/learning_curves.py --time``)."""
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self._t0 = time.perf_counter()
+        self._rows: list[tuple[int, float]] = []
+
+    def _on_step(self) -> bool:
+        before = len(self.evaluations_timesteps)
+        go_on = super()._on_step()
+        if len(self.evaluations_timesteps) > before and self.log_path is not None:
+            self._rows.append((self.num_timesteps, time.perf_counter() - self._t0))
+            with open(Path(self.log_path).parent / "eval_times.csv", "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(["timesteps", "seconds"])
+                w.writerows(self._rows)
+        return go_on
+
+
+class StopAfter(BaseCallback):
+    """Stops training after ``seconds`` of wall-clock time (for throughput measurements)."""
+
+    def __init__(self, seconds: float) -> None:
+        super().__init__()
+        self._seconds = seconds
+
+    def _on_training_start(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return time.perf_counter() - self._t0 < self._seconds
 
 
 class FixedSeeds(VecEnvWrapper):
@@ -157,9 +217,8 @@ def eval_returns(spec: str, env_id: str, env_kwargs: dict[str, Any], episodes: i
 def reference_return(env_id: str, env_kwargs: dict[str, Any], episodes: int) -> float:
     """The sliding-mode reference's mean return on the evaluation episodes: the same world
     (the env kwargs' sections, randomisation included), at its own default rate and
-    observation (returns are per second of driving, so they compare)."""
-    world = {k: v for k, v in env_kwargs.items() if k not in ("timing", "observation")}
-    return float(np.mean(eval_returns("smc", env_id, world, episodes)))
+    observation and action (returns are per second of driving, so they compare)."""
+    return float(np.mean(eval_returns("smc", env_id, split_agent(env_kwargs)[1], episodes)))
 
 
 def learning_curve(out: Path, reference: float | None = None) -> None:
@@ -199,7 +258,11 @@ def train(
     checkpoint_every: int,
     tensorboard: bool,
     progress: bool,
+    max_seconds: float | None = None,
 ) -> Path:
+    """Trains the run ``s`` for ``timesteps`` env-steps (or until ``max_seconds`` of wall-clock
+    time) with ``seed`` into ``out``: the model, its ``model.json``, the periodic evaluation
+    (every ``eval_every`` steps, ``eval_episodes`` fixed episodes) and its curve, checkpoints."""
     out.mkdir(parents=True, exist_ok=True)
     # Both wrapped alike (SB3 checks the types); training resets once, at the start.
     env = FixedSeeds(VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], s["n_envs"], **s["env_kwargs"])), seed)
@@ -209,7 +272,7 @@ def train(
     model = make_model(s, env, seed, str(out / "tb") if tensorboard else None)
     per_batch = max(1, s["n_envs"])
     callbacks = [
-        EvalCallback(
+        TimedEval(
             eval_env,
             n_eval_episodes=eval_episodes,
             eval_freq=max(1, eval_every // per_batch),
@@ -220,6 +283,8 @@ def train(
         ),
         CheckpointCallback(save_freq=max(1, checkpoint_every // per_batch), save_path=str(out / "checkpoints")),
     ]
+    if max_seconds is not None:
+        callbacks.append(StopAfter(max_seconds))
     t0 = time.time()
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks), progress_bar=progress)
     elapsed = time.time() - t0
@@ -231,7 +296,7 @@ def train(
         "env_kwargs": s["env_kwargs"],
         "n_envs": s["n_envs"],
         "hyperparameters": s["hyperparameters"],
-        "timesteps": timesteps,
+        "timesteps": model.num_timesteps,
         "seed": seed,
         "train_seconds": round(elapsed, 1),
         "carfollow_version": carfollow.__version__,
@@ -243,10 +308,21 @@ def train(
     return out / "model.zip"
 
 
-def defaults(algo: str = "ppo", env_id: str = "carfollow/Random-v0") -> dict[str, Any]:
+def defaults(algo: str = "ppo", env_id: str = "carfollow/Random-v0", preset: str | None = None) -> dict[str, Any]:
     """A run's settings before any file or command line: the algorithm, the env and its kwargs,
-    ``n_envs`` and the hyperparameters (``DEFAULTS``)."""
-    return merge_sections({"algo": algo, "env": env_id, "env_kwargs": ENV_KWARGS}, DEFAULTS[algo])
+    ``n_envs`` and the hyperparameters (``DEFAULTS``, with ``PRESETS[algo][preset]`` over them)."""
+    s = merge_sections({"algo": algo, "env": env_id, "env_kwargs": ENV_KWARGS}, DEFAULTS[algo])
+    if preset is None:
+        return s
+    presets = PRESETS.get(algo, {})
+    if preset not in presets:
+        raise ConfigError(f"preset = {preset!r} for {algo}; allowed: {', '.join(presets) or 'none'}")
+    # Network shapes are replaced whole, not merged key by key.
+    over = presets[preset]
+    s = merge_sections(s, over)
+    if "policy_kwargs" in over.get("hyperparameters", {}):
+        s["hyperparameters"]["policy_kwargs"] = dict(over["hyperparameters"]["policy_kwargs"])
+    return s
 
 
 #: The metric a Tune trial reports.
