@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -97,7 +99,11 @@ def main() -> None:
         args.tensorboard,
         not args.no_progress,
     )
-    print(f"saved {path} ({json.loads(path.with_suffix('.json').read_text())['train_seconds']} s)")
+    # The command that made the model, in its sidecar (shipped with the pretrained policies).
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["command"] = " ".join(["python", "baselines/train.py", *map(shlex.quote, sys.argv[1:])])
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=str))
+    print(f"saved {path} ({meta['train_seconds']} s)")
 
 
 if __name__ == "__main__":

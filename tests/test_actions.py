@@ -142,3 +142,25 @@ def test_the_fast_preset_and_its_errors() -> None:
     assert s["hyperparameters"]["gamma"] == defaults("ppo")["hyperparameters"]["gamma"]
     with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast"):
         defaults("ppo", preset="turbo")
+
+
+def test_held_out_conditions_lie_outside_the_suite_and_the_randomisation() -> None:
+    from carfollow.benchmark import conditions_named
+    from carfollow.conditions import CONDITIONS, DOMAIN_RANDOMIZATION, UNSEEN
+
+    assert not set(UNSEEN) & set(CONDITIONS)
+    assert conditions_named(["unseen"]) == list(UNSEEN)
+    assert conditions_named(None) == list(CONDITIONS)
+    with pytest.raises(ConfigError, match="unknown conditions \\['moon'\\].*'unseen'"):
+        conditions_named(["moon"])
+    dr = DOMAIN_RANDOMIZATION["randomize"]
+    s = {name: c.sections for name, c in UNSEEN.items()}
+    assert s["lag_0.5s"]["actuators"]["torque_lag"] > dr["torque_lag"][1]
+    assert s["lag_0.5s"]["actuators"]["dead_time"] > dr["dead_time"][1]
+    assert s["heavy_2400kg"]["vehicle"]["mass"] > dr["mass"][1] and s["light_1100kg"]["vehicle"]["mass"] < dr["mass"][0]
+    assert s["delay_150ms"]["sensors"]["lidar"]["delay"] > dr["sensor_delay"][1]
+    assert s["slow_steering"]["actuators"]["steering_rate_max"] < dr["steering_rate_max"][0]
+    noisy = DOMAIN_RANDOMIZATION["sensors"]["lidar"]["noise_std"] * dr["sensor_noise_scale"][1]
+    assert s["noise_x2"]["sensors"]["lidar"]["noise_std"] > noisy
+    for c in UNSEEN.values():  # each is a valid world
+        carfollow.make("carfollow/Random-v0", **dict(c.sections)).reset(seed=0)

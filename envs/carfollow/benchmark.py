@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from carfollow import cluster
-from carfollow.conditions import CONDITIONS, DOMAIN_RANDOMIZATION, Condition
+from carfollow.conditions import ALL_CONDITIONS, CONDITIONS, DOMAIN_RANDOMIZATION, UNSEEN, Condition
 from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
 from carfollow.evaluation import RECORDED, SEED0
@@ -143,6 +143,25 @@ def _aggregate(runs: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
     return out
 
 
+#: The ``--conditions`` name that stands for every held-out condition (``carfollow.conditions.UNSEEN``).
+UNSEEN_NAME = "unseen"
+
+
+def conditions_named(conditions: Sequence[str] | None) -> list[str]:
+    """The conditions to play: the suite's (None), or the names given, ``"unseen"`` standing for
+    every held-out condition."""
+    if conditions is None:
+        return list(CONDITIONS)
+    names = [n for c in conditions for n in (UNSEEN if c == UNSEEN_NAME else [c])]
+    unknown = [c for c in names if c not in ALL_CONDITIONS]
+    if unknown:
+        raise ConfigError(
+            f"unknown conditions {unknown}; allowed: {', '.join(ALL_CONDITIONS)} "
+            f"or {UNSEEN_NAME!r} (every held-out one)"
+        )
+    return names
+
+
 def run(
     policies: Mapping[str, Sequence[str]],
     conditions: Sequence[str] | None = None,
@@ -156,14 +175,11 @@ def run(
     follower); returns the leaderboard's data (``write`` renders it). With ``address``, the
     (run, condition) jobs are Ray tasks on that cluster (``carfollow.cluster``): the same
     numbers."""
-    names = list(CONDITIONS) if conditions is None else list(conditions)
-    unknown = [c for c in names if c not in CONDITIONS]
-    if unknown:
-        raise ConfigError(f"unknown conditions {unknown}; allowed: {', '.join(CONDITIONS)}")
+    names = conditions_named(conditions)
     scenarios, seeds, base = episodes(n_episodes, env_id)
     t0 = time.perf_counter()
     cells = [(label, spec, c) for label, runs in policies.items() for spec in runs for c in names]
-    jobs = [(spec, scenarios, seeds, merge_sections(base, dict(CONDITIONS[c].sections))) for _, spec, c in cells]
+    jobs = [(spec, scenarios, seeds, merge_sections(base, dict(ALL_CONDITIONS[c].sections))) for _, spec, c in cells]
     with tqdm(total=len(jobs), desc="benchmark", unit="run", disable=not progress) as bar:
 
         def done(i: int) -> None:
@@ -185,7 +201,7 @@ def run(
             "maneuvers": list(MANEUVERS) if env_id == DEFAULT_ENV else [],
         },
         "conditions": {
-            c: {"description": CONDITIONS[c].description, "sections": CONDITIONS[c].sections} for c in names
+            c: {"description": ALL_CONDITIONS[c].description, "sections": ALL_CONDITIONS[c].sections} for c in names
         },
         "policies": {label: list(runs) for label, runs in policies.items()},
         "results": results,

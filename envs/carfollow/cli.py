@@ -126,9 +126,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from carfollow import benchmark
+    from carfollow.conditions import UNSEEN
 
     if args.list:
         for name, c in benchmark.CONDITIONS.items():
+            print(f"{name:16s} {c.description}")
+        print("\nheld out (--conditions unseen): outside the suite and the training randomisation's ranges")
+        for name, c in UNSEEN.items():
             print(f"{name:16s} {c.description}")
         return 0
     if args.out is None:
@@ -241,7 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--env", default="carfollow/Random-v0", choices=list(carfollow.ENV_IDS),
                    help="play this id's episodes (Random-v0's also plays both maneuvers; a platoon id scores "
                         "the agent's follower)")  # fmt: skip
-    b.add_argument("--conditions", nargs="+", metavar="NAME", help="a subset of the suite (default: all)")
+    b.add_argument("--conditions", nargs="+", metavar="NAME",
+                   help="a subset of the suite (default: all), held-out conditions, or 'unseen' for all of "
+                        "those")  # fmt: skip
     b.add_argument("--out", type=Path, help="output directory")
     b.add_argument("--ray", metavar="ADDRESS",
                    help="play the runs as Ray tasks on a cluster: local, auto or ray://HOST:PORT (the same "

@@ -13,7 +13,7 @@ from typing import Any
 
 from carfollow.env import merge_sections
 
-__all__ = ["CONDITIONS", "DOMAIN_RANDOMIZATION", "Condition"]
+__all__ = ["ALL_CONDITIONS", "CONDITIONS", "DOMAIN_RANDOMIZATION", "UNSEEN", "Condition"]
 
 
 @dataclass(frozen=True)
@@ -130,3 +130,56 @@ DOMAIN_RANDOMIZATION: dict[str, Any] = {
         "ideal_sensors": 0.25,
     },
 }
+
+
+def _scaled_noise(k: float) -> dict[str, Any]:
+    return {ch: {**v, "noise_std": v["noise_std"] * k} for ch, v in NOISY_SENSORS.items()}
+
+
+#: Held-out conditions for claims about robustness: each outside the suite and outside
+#: ``DOMAIN_RANDOMIZATION``'s ranges (a slower powertrain, heavier and lighter cars, twice the
+#: noise, longer latency, another tire model, a slower steering, a friction between snow and ice
+#: on another road), so a policy tuned to the ten names or to the training ranges shows it here.
+#: ``carfollow benchmark --conditions unseen`` plays them.
+UNSEEN: dict[str, Condition] = {
+    "lag_0.5s": Condition(
+        "torque lag 0.5 s, steering lag 0.2 s, 100 ms dead time (randomisation: up to 0.4, 0.15, 0.08)",
+        {"actuators": {"torque_lag": 0.5, "steering_lag": 0.2, "dead_time": 0.1}},
+    ),
+    "heavy_2400kg": Condition(
+        "a 2400 kg car (Iz 3900 kg m^2) the controllers believe is the nominal 1500 kg (randomisation: up to 2100)",
+        {
+            "vehicle": {"mass": 2400.0, "yaw_inertia": 3900.0, "effective_inertia": 800.0},
+            "controller": {"model": NOMINAL_MODEL},
+        },
+    ),  # fmt: skip
+    "light_1100kg": Condition(
+        "an 1100 kg car (Iz 1800 kg m^2) believed nominal (randomisation: from 1300)",
+        {
+            "vehicle": {"mass": 1100.0, "yaw_inertia": 1800.0, "effective_inertia": 1100.0 / 1500.0 * 500.0},
+            "controller": {"model": NOMINAL_MODEL},
+        },
+    ),  # fmt: skip
+    "noise_x2": Condition(
+        "the noisy sensors' noise doubled (randomisation: up to 1.5x)", {"sensors": _scaled_noise(2.0)}
+    ),
+    "delay_150ms": Condition(
+        "150 ms perception latency on every ranging and vision channel (randomisation: up to 120 ms)",
+        {"sensors": {ch: {"delay": 0.15} for ch in ("leader_speed", "lidar", "camera", "stereo")}},
+    ),
+    "fiala_wet": Condition(
+        "Fiala brush tires on a wet road (randomisation: Magic Formula tires only)",
+        {"vehicle": {"tire_model": "fiala"}, "road": {"surface": "wet"}},
+    ),
+    "mu_0.2": Condition(
+        "Magic Formula tires at a peak friction of 0.2, between snow and ice (randomisation: the four surfaces)",
+        {"vehicle": {"tire_model": "pacejka"}, "road": {"friction": 0.2}},
+    ),
+    "slow_steering": Condition(
+        "steering rate limited to 0.25 rad/s with a 0.15 s steering lag (randomisation: from 0.4 rad/s)",
+        {"actuators": {"steering_rate_max": 0.25, "steering_lag": 0.15}},
+    ),
+}
+
+#: Every named condition: the suite's, then the held-out ones.
+ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **UNSEEN}
