@@ -35,7 +35,7 @@ import yaml
 import carfollow
 from carfollow.conditions import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
-from carfollow.training import ALGOS, defaults, parse_value, train
+from carfollow.training import ALGOS, defaults, parse_value, train, write_meta
 
 
 def settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -102,7 +102,7 @@ def main() -> None:
     # The command that made the model, in its sidecar (shipped with the pretrained policies).
     meta = json.loads(path.with_suffix(".json").read_text())
     meta["command"] = " ".join(["python", "baselines/train.py", *map(shlex.quote, sys.argv[1:])])
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=str))
+    write_meta(path.parent, meta)
     print(f"saved {path} ({meta['train_seconds']} s)")
 
 

@@ -51,6 +51,7 @@ __all__ = [
     "reference_return",
     "train",
     "tune_trial",
+    "write_meta",
 ]
 
 ALGOS = {"ppo": PPO, "sac": SAC, "td3": TD3}
@@ -303,9 +304,19 @@ def train(
         "config": env_config(env),
         "reference_return_on_eval_episodes": reference,
     }
-    (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
+    write_meta(out, meta)
     learning_curve(out, reference)
     return out / "model.zip"
+
+
+def write_meta(out: Path, meta: dict[str, Any]) -> None:
+    """A run's sidecar: ``model.json`` beside the final model, and the same beside the checkpoint
+    that scored best on the evaluation episodes (``best/best_model.zip``), so that either loads
+    as a policy spec with the env it was trained for."""
+    (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
+    if (out / "best" / "best_model.zip").exists():
+        best = {**meta, "checkpoint": "best mean return on the evaluation episodes (EvalCallback)"}
+        (out / "best" / "best_model.json").write_text(json.dumps(best, indent=2, default=str))
 
 
 def defaults(algo: str = "ppo", env_id: str = "carfollow/Random-v0", preset: str | None = None) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 //! Control-step throughput at the default rates (control 100 Hz, physics 1 kHz: 10 RK4
 //! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024;
 //! and one pair and a batch of 1024 under each robustness option, whose cost the default path
-//! must not pay; and
+//! must not pay, and under a residual on the reference controller (which runs inside the step); and
 //! platoons of 8 followers, alone and 128 of them (1024 vehicles, as the pair batch of 1024),
 //! counted in vehicle-steps.
 //!
@@ -13,6 +13,8 @@ use carfollow_core::batch::{Batch, BatchBuffers};
 use carfollow_core::leader::ScenarioName;
 use carfollow_core::model::actuator::ActuatorParams;
 use carfollow_core::sensing::sensors::Channel;
+use carfollow_core::task::action::{ResidualBase, ResidualParams};
+use carfollow_core::task::observation::OBS_CAP;
 use carfollow_core::model::tire::TireModel;
 use carfollow_core::road::Surface;
 use carfollow_core::{Config, Task};
@@ -45,7 +47,18 @@ fn variants() -> Vec<(&'static str, Config)> {
     randomized.randomize.mass = Some((1300.0, 2400.0));
     randomized.randomize.friction = Some((0.3, 1.0));
     randomized.randomize.sensor_delay = Some((0.0, 0.1));
-    vec![("task_step", cfg()), ("task_step_pacejka", friction), ("task_step_actuators", actuators), ("task_step_sensors", sensors), ("task_step_all_randomized", randomized)]
+    // The agent's options: the paper's controller under a residual, with observed actuators.
+    let mut residual = cfg();
+    residual.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5 });
+    residual.actuators.observed = true;
+    vec![
+        ("task_step", cfg()),
+        ("task_step_pacejka", friction),
+        ("task_step_actuators", actuators),
+        ("task_step_sensors", sensors),
+        ("task_step_all_randomized", randomized),
+        ("task_step_residual", residual),
+    ]
 }
 
 fn single(c: &mut Criterion) {
@@ -53,7 +66,8 @@ fn single(c: &mut Criterion) {
     g.throughput(Throughput::Elements(1));
     for (name, cfg) in variants() {
         let mut task = Task::new(&cfg, 1).unwrap();
-        let mut obs = [0f32; 17];
+        let mut obs = [0f32; OBS_CAP];
+        let len = cfg.layout().len();
         g.bench_function(name, |b| {
             b.iter(|| {
                 if task.done() {
@@ -61,7 +75,7 @@ fn single(c: &mut Criterion) {
                     task.reset(seed).unwrap();
                 }
                 let o = task.step(black_box(ACTION)).unwrap();
-                task.observe(&mut obs);
+                task.observe(&mut obs[..len]);
                 black_box((o, task.info_values()));
             })
         });
