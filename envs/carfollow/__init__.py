@@ -21,6 +21,7 @@ from carfollow._core import (
 )
 from carfollow.env import CarFollowEnv, make
 from carfollow.errors import ActionError, CarfollowError, ConfigError, ShapeError, StateError
+from carfollow.evaluation import agent_kwargs
 from carfollow.platoon import PlatoonEnv, PlatoonParallelEnv, platoon_env
 from carfollow.policies import (
     HeadwayPDPolicy,
@@ -48,6 +49,7 @@ def __getattr__(name: str) -> object:
 
 
 __all__ = [
+    "agent_kwargs",
     "ENV_IDS",
     "INFO_FIELDS",
     "PARAM_FIELDS",

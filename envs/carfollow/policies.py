@@ -324,8 +324,9 @@ def resolve(spec: str) -> str:
 def pretrained(name: str) -> Any:
     """The shipped policy ``name`` (``"ppo"``, ``"ppo_dr"``, ``"residual_dr"``; see
     :func:`pretrained_names`) as a stable-baselines3 model: ``predict(obs, deterministic=True)``
-    on the env it was trained for, which :func:`model_env_kwargs` ``("pretrained:NAME")`` gives
-    (its control rate, observation and action; the world is yours to choose)."""
+    on an env with its side of the training env, ``carfollow.agent_kwargs("pretrained:NAME")``
+    (its control rate, observation and action; the world is yours to choose; :func:`model_env_kwargs`
+    gives the whole training env)."""
     return load_model(str(pretrained_path(name)))
 
 

@@ -1,0 +1,95 @@
+"""The policies shipped in the package: loadable by name wherever a policy spec is taken, small,
+with the command that trained them, and the README's table of them reproduced exactly from the
+files (deterministic inference on the benchmark's episodes)."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import carfollow
+from carfollow import benchmark
+from carfollow.errors import ConfigError
+from carfollow.evaluation import agent_kwargs
+from carfollow.policies import model_env_kwargs, pretrained_path, resolve
+
+ROOT = Path(__file__).resolve().parent.parent
+NAMES = ["ppo", "ppo_dr", "residual_dr"]
+BEGIN, END = "<!-- pretrained:begin -->", "<!-- pretrained:end -->"
+
+
+def test_each_kind_ships_small_with_its_training_command() -> None:
+    assert carfollow.pretrained_names() == NAMES
+    for name in NAMES:
+        path = pretrained_path(name)
+        assert path.stat().st_size <= 1_000_000, f"{name}: {path.stat().st_size} bytes"
+        meta = json.loads(path.with_suffix(".json").read_text())
+        assert meta["command"].startswith("python baselines/train.py --preset fast")
+        assert meta["algo"] == "ppo" and meta["hyperparameters"]["n_epochs"] == 5
+    assert model_env_kwargs("pretrained:residual_dr")["residual"] == {"base": "smc", "scale": 0.5}
+    assert resolve("pretrained:ppo+safety").endswith("ppo.zip+safety")
+
+
+def test_a_pretrained_policy_acts_through_predict() -> None:
+    for name in NAMES:
+        model = carfollow.pretrained(name)
+        env = carfollow.make("carfollow/Random-v0", **agent_kwargs(f"pretrained:{name}"))
+        obs, _ = env.reset(seed=3)
+        assert model.observation_space.shape == obs.shape
+        for _ in range(20):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, _, _ = env.step(action)
+            assert not terminated
+        assert np.isfinite(obs).all()
+
+
+def test_unknown_names_list_the_shipped_ones() -> None:
+    with pytest.raises(ConfigError, match="pretrained policy 'sac' does not exist; allowed: ppo, ppo_dr, residual_dr"):
+        carfollow.pretrained("sac")
+    with pytest.raises(ConfigError, match="pretrained policy 'x'"):
+        carfollow.make_policy("pretrained:x", carfollow.make("carfollow/Random-v0"))
+
+
+def test_the_simulate_command_takes_a_pretrained_spec(tmp_path: Path) -> None:
+    out = tmp_path / "run.csv"
+    cmd = [sys.executable, "-m", "carfollow.cli", "simulate", "--env", "carfollow/LaneChange-v0"]
+    args = [*cmd, "--policy", "pretrained:residual_dr", "--out", str(out), "--quiet"]
+    r = subprocess.run(args, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert out.read_text().count("\n") > 100
+
+
+def readme_rows() -> dict[str, list[str]]:
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index(BEGIN) + len(BEGIN) : text.index(END)]
+    rows = {}
+    for line in block.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0].startswith("pretrained:"):
+            rows.setdefault(cells[0], []).append(" | ".join(cells[1:]))
+    return rows
+
+
+def test_the_readme_table_of_pretrained_policies_is_reproduced_from_the_files() -> None:
+    # The README's command, run in-process: every score and failure count, exactly.
+    specs = [f"pretrained:{n}" for n in NAMES]
+    data = benchmark.run(benchmark.parse_policies(specs), n_episodes=20, progress=False)
+    md = benchmark.markdown(data)
+    got: dict[str, list[str]] = {}
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] in specs:
+            got.setdefault(cells[0], []).append(" | ".join(cells[1:]))
+    want = readme_rows()
+    assert set(want) == set(specs)
+    for spec in specs:
+        # The score row and the failures row, as the README shows them.
+        assert got[spec][:2] == want[spec], spec
+    command = "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr --episodes 20"
+    assert re.search(re.escape(command), (ROOT / "README.md").read_text())
