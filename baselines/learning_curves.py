@@ -27,9 +27,14 @@ from pathlib import Path
 import numpy as np
 
 
+def run_dirs(pattern: str) -> list[Path]:
+    """The run directories matching ``pattern`` that hold an evaluation, sorted."""
+    return sorted(Path(p) for p in glob.glob(pattern) if (Path(p) / "evaluations.npz").exists())
+
+
 def load(pattern: str) -> tuple[np.ndarray, np.ndarray, float | None]:
     """Evaluation steps, the (seeds x evaluations) mean returns, and the reference's return."""
-    runs = sorted(Path(p) for p in glob.glob(pattern) if (Path(p) / "evaluations.npz").exists())
+    runs = run_dirs(pattern)
     if not runs:
         raise SystemExit(f"no run directory with evaluations.npz matches {pattern!r}")
     curves = [np.load(r / "evaluations.npz") for r in runs]
@@ -43,9 +48,8 @@ def load(pattern: str) -> tuple[np.ndarray, np.ndarray, float | None]:
 
 def seconds(pattern: str, n: int) -> np.ndarray:
     """The (seeds x evaluations) wall-clock seconds of the runs' first ``n`` evaluations."""
-    runs = sorted(Path(p) for p in glob.glob(pattern) if (Path(p) / "evaluations.npz").exists())
     out = []
-    for r in runs:
+    for r in run_dirs(pattern):
         path = r / "eval_times.csv"
         if not path.exists():
             raise SystemExit(f"{r} has no eval_times.csv (trained before it was written): --time needs it")

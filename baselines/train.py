@@ -16,7 +16,7 @@ the agent acts at 20 Hz).
 A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` (any of the env's
 configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
 ``hyperparameters`` (merged over the defaults, or over a ``--preset``'s: ``fast`` trains PPO at
-about 50 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
+about 48 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
 span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
 ``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
 """
@@ -35,7 +35,7 @@ import yaml
 import carfollow
 from carfollow.conditions import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
-from carfollow.training import ALGOS, defaults, parse_value, train, write_meta
+from carfollow.training import ALGOS, defaults, parse_value, train
 
 
 def settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -98,12 +98,10 @@ def main() -> None:
         args.checkpoint_every,
         args.tensorboard,
         not args.no_progress,
+        # The command that made the model, in its sidecar (shipped with the pretrained policies).
+        command=" ".join(["python", "baselines/train.py", *map(shlex.quote, sys.argv[1:])]),
     )
-    # The command that made the model, in its sidecar (shipped with the pretrained policies).
-    meta = json.loads(path.with_suffix(".json").read_text())
-    meta["command"] = " ".join(["python", "baselines/train.py", *map(shlex.quote, sys.argv[1:])])
-    write_meta(path.parent, meta)
-    print(f"saved {path} ({meta['train_seconds']} s)")
+    print(f"saved {path} ({json.loads(path.with_suffix('.json').read_text())['train_seconds']} s)")
 
 
 if __name__ == "__main__":

@@ -110,8 +110,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 #: minibatches of 512 per 4096 samples); the observation has 17 entries and the command 2, so
 #: 2 x 64 networks suffice, and 128 envs of the native batch fill 8192-sample rollouts that 5
 #: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
-#: the larger step). About 50 k env-steps/s end to end here, 7x the defaults (``baselines/
-#: benchmark.py --training``), and it reaches the defaults' 3 M-step score in under 1 M steps.
+#: the larger step). About 48 k env-steps/s end to end here, 6x the defaults (``baselines/
+#: benchmark.py --training``); it learns the first 95 % of the defaults' score sooner, but levels
+#: off below it (README, Learned controllers).
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
         "fast": {
@@ -260,10 +261,12 @@ def train(
     tensorboard: bool,
     progress: bool,
     max_seconds: float | None = None,
+    command: str | None = None,
 ) -> Path:
     """Trains the run ``s`` for ``timesteps`` env-steps (or until ``max_seconds`` of wall-clock
-    time) with ``seed`` into ``out``: the model, its ``model.json``, the periodic evaluation
-    (every ``eval_every`` steps, ``eval_episodes`` fixed episodes) and its curve, checkpoints."""
+    time) with ``seed`` into ``out``: the model, its ``model.json`` (with ``command``, the command
+    line that made it, if given), the periodic evaluation (every ``eval_every`` steps,
+    ``eval_episodes`` fixed episodes) and its curve, checkpoints."""
     out.mkdir(parents=True, exist_ok=True)
     # Both wrapped alike (SB3 checks the types); training resets once, at the start.
     env = FixedSeeds(VecMonitor(CarFollowSB3VecEnv.from_id(s["env"], s["n_envs"], **s["env_kwargs"])), seed)
@@ -304,6 +307,8 @@ def train(
         "config": env_config(env),
         "reference_return_on_eval_episodes": reference,
     }
+    if command is not None:
+        meta["command"] = command
     write_meta(out, meta)
     learning_curve(out, reference)
     return out / "model.zip"
