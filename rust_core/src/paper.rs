@@ -99,7 +99,7 @@ pub fn check(scenario: ScenarioName, rec: &Record) -> Result<Vec<Check>> {
             let dyr = col("dyr")?;
             out.push(within("final lateral offset |dyr|", (0.0, 0.1), last(&dyr).abs(), "m"));
         }
-        ScenarioName::Random | ScenarioName::Trajectory | ScenarioName::Excitation => {}
+        _ => {}
     }
     Ok(out)
 }

@@ -178,3 +178,33 @@ fn every_observation_mode_batches() {
     let e = Batch::new(&mixed, &[0, 1], 0).unwrap_err().to_string();
     assert!(e.contains("configs[1].observation"), "{e}");
 }
+
+#[test]
+fn protocol_scenarios_switch_targets_in_simd_lanes_like_single_envs() {
+    // Cut-ins and cut-outs (other cars advanced lane by lane, target switches restarting the
+    // sensors' delay lines and the observers of one lane) beside the NCAP tests and the paper's
+    // scenarios in the same lane groups, with noisy, delayed sensors in some.
+    use carfollow_core::leader::protocol::ProtocolParams;
+    let with = |name: ScenarioName, protocol: ProtocolParams, noisy: bool| {
+        let mut c = Config { scenario: name, protocol, ..Default::default() };
+        if noisy {
+            c.sensors.lidar = Channel { noise_std: 0.05, rate_hz: 20.0, delay: 0.08, dropout: 0.1 };
+        }
+        c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.2 });
+        c
+    };
+    let p = ProtocolParams::default();
+    let cfgs = vec![
+        with(ScenarioName::CutIn, ProtocolParams { gap: Some(10.0), ..p }, true),
+        with(ScenarioName::CutOut, ProtocolParams { speed: Some(50.0), ..p }, false),
+        with(ScenarioName::Ccrs, ProtocolParams { speed: Some(40.0), ..p }, true),
+        with(ScenarioName::LaneChange, p, false),
+        with(ScenarioName::CutIn, ProtocolParams { target_speed: Some(70.0), gap: Some(20.0), ..p }, false),
+        with(ScenarioName::Ccrb, ProtocolParams { gap: Some(40.0), decel: Some(6.0), ..p }, false),
+        with(ScenarioName::CutOut, ProtocolParams { speed: Some(90.0), target_speed: Some(30.0), ..p }, true),
+        with(ScenarioName::Ccrm, p, false),
+        with(ScenarioName::CutIn, p, true),
+        with(ScenarioName::Random, p, false),
+    ];
+    check_parity(&cfgs, 2100, &[1, 2]);
+}

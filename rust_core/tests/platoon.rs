@@ -18,7 +18,7 @@ use carfollow_core::Config;
 /// later).
 fn digest(rows: &[[f64; INFO_LEN]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let added: Vec<usize> = ["accel_leader", "base_torque", "base_steering"].iter().map(|a| INFO_FIELDS.iter().position(|f| f == a).unwrap()).collect();
+    let added: Vec<usize> = ["accel_leader", "base_torque", "base_steering", "target", "target_switched"].iter().map(|a| INFO_FIELDS.iter().position(|f| f == a).unwrap()).collect();
     for row in rows {
         for v in row.iter().enumerate().filter(|(j, _)| !added.contains(j)).map(|(_, v)| v) {
             for b in v.to_bits().to_le_bytes() {

@@ -15,6 +15,7 @@ fn parked(start: VehicleState) -> Sim {
         follower_start: start,
         duration: 1e4,
         edges: RoadParams::default().edges(),
+        traffic: Vec::new(),
     };
     Config::default().pair(scenario, 0).unwrap()
 }

@@ -207,25 +207,40 @@ pub struct ControllerState {
     pub leader_accel: f64,
     /// The CACC variant's commanded acceleration, which it integrates [m/s^2].
     pub accel: f64,
+    /// The measured `dxr` at the previous step [m] (NaN before the first step): a jump beyond
+    /// what the rates explain is a new car in front ([`NEW_TARGET_JUMP`]).
+    #[serde(default = "nan")]
+    pub dxr: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 impl Default for ControllerState {
     fn default() -> Self {
-        Self { z_long: 0.0, z_lat: 0.0, integral: 0.0, steering: 0.0, leader_speed: f64::NAN, leader_accel: 0.0, accel: 0.0 }
+        Self { z_long: 0.0, z_lat: 0.0, integral: 0.0, steering: 0.0, leader_speed: f64::NAN, leader_accel: 0.0, accel: 0.0, dxr: f64::NAN }
     }
 }
 
 /// Length of [`ControllerState::to_array`].
-pub const CONTROLLER_STATE_LEN: usize = 7;
+pub const CONTROLLER_STATE_LEN: usize = 8;
+
+/// A change of the measured `dxr` over one control step this much larger than its rate
+/// explains [m] is a new car in front (a cut-in, a cut-out, a target switch): no sensor noise,
+/// dropout or closing speed moves a reading of the same car by 2 m in one step. The controller
+/// then forgets what belonged to the old car (the leader acceleration it differentiated, the
+/// lateral integral) instead of acting on a jump of the differences.
+pub const NEW_TARGET_JUMP: f64 = 2.0;
 
 impl ControllerState {
-    /// As an array `[z_long, z_lat, integral, steering, leader_speed, leader_accel, accel]`.
+    /// As an array `[z_long, z_lat, integral, steering, leader_speed, leader_accel, accel, dxr]`.
     pub fn to_array(self) -> [f64; CONTROLLER_STATE_LEN] {
-        [self.z_long, self.z_lat, self.integral, self.steering, self.leader_speed, self.leader_accel, self.accel]
+        [self.z_long, self.z_lat, self.integral, self.steering, self.leader_speed, self.leader_accel, self.accel, self.dxr]
     }
     /// From an array laid out as [`ControllerState::to_array`].
     pub fn from_array(a: [f64; CONTROLLER_STATE_LEN]) -> Self {
-        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3], leader_speed: a[4], leader_accel: a[5], accel: a[6] }
+        Self { z_long: a[0], z_lat: a[1], integral: a[2], steering: a[3], leader_speed: a[4], leader_accel: a[5], accel: a[6], dxr: a[7] }
     }
 }
 
@@ -334,6 +349,13 @@ impl SlidingModeController {
         let (p, veh) = (self.params, self.vehicle);
         let m = &input.meas;
         let (rel, motion, d) = self.rates(input);
+        if (m.dxr - self.st.dxr - d.dxr * self.dt).abs() > NEW_TARGET_JUMP {
+            // A new car in front: nothing differentiated or integrated on the old one carries over.
+            self.st.leader_speed = f64::NAN;
+            self.st.leader_accel = 0.0;
+            self.st.integral = 0.0;
+        }
+        self.st.dxr = m.dxr;
         let c = Canonical::at(m.vxs, m.vys, m.rs, &veh);
         let h = self.spacing.time_headway;
 

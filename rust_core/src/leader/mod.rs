@@ -1,10 +1,12 @@
 //! The leader: one interface ([`LeaderModel`]) over the sources of its motion, a kinematic car on
 //! a scripted path ([`scripted`]: the paper's maneuvers, the random generator's drives, the
 //! excitation of platoons) or a recorded trajectory ([`recorded`]: real drivers' tracks, traffic
-//! simulators' output); and the scenarios that start an episode with it ([`scenario`]).
+//! simulators' output); the scenarios that start an episode with it ([`scenario`]), the field's
+//! test protocols among them ([`protocol`]), some with other cars ahead.
 
 pub mod excitation;
 pub mod lanes;
+pub mod protocol;
 pub mod random;
 pub mod recorded;
 pub mod scenario;
@@ -17,7 +19,7 @@ use crate::error::Result;
 use crate::leader::recorded::RecordedLeader;
 use crate::leader::scripted::{HeadingSample, LeaderPath};
 
-pub use scenario::{Scenario, ScenarioName};
+pub use scenario::{Scenario, ScenarioName, TrafficCar};
 
 /// Where the leader's motion comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -34,23 +34,58 @@ pub enum ScenarioName {
     /// A straight road and a leader whose speed excites a platoon ([`ExcitationParams`]): for
     /// string stability.
     Excitation,
+    /// Euro NCAP car-to-car rear, stationary target ([`crate::leader::protocol`]).
+    Ccrs,
+    /// Euro NCAP car-to-car rear, moving target (20 km/h).
+    Ccrm,
+    /// Euro NCAP car-to-car rear, braking target.
+    Ccrb,
+    /// A car from the next lane cuts in between the follower and the car in front.
+    #[serde(alias = "cut-in")]
+    CutIn,
+    /// The car in front leaves the lane and reveals a slower or stopped car.
+    #[serde(alias = "cut-out")]
+    CutOut,
 }
 
 impl ScenarioName {
     /// Every name, as accepted in configurations.
-    pub const ALL: [&'static str; 5] = ["lane_change", "stop_and_go", "random", "trajectory", "excitation"];
+    pub const ALL: [&'static str; 10] = ["lane_change", "stop_and_go", "random", "trajectory", "excitation", "ccrs", "ccrm", "ccrb", "cut_in", "cut_out"];
+
+    const VARIANTS: [Self; 10] =
+        [Self::LaneChange, Self::StopAndGo, Self::Random, Self::Trajectory, Self::Excitation, Self::Ccrs, Self::Ccrm, Self::Ccrb, Self::CutIn, Self::CutOut];
 
     /// Parses a name (`lane_change` or `lane-change`, ...).
     pub fn parse(name: &str) -> Result<Self> {
-        match name.replace('-', "_").as_str() {
-            "lane_change" => Ok(Self::LaneChange),
-            "stop_and_go" => Ok(Self::StopAndGo),
-            "random" => Ok(Self::Random),
-            "trajectory" => Ok(Self::Trajectory),
-            "excitation" => Ok(Self::Excitation),
-            _ => Err(inconsistent("", "scenario", format!("unknown scenario {name:?}; allowed: {}", Self::ALL.join(", ")))),
+        let key = name.replace('-', "_");
+        match Self::ALL.iter().position(|&n| n == key) {
+            Some(i) => Ok(Self::VARIANTS[i]),
+            None => Err(inconsistent("", "scenario", format!("unknown scenario {name:?}; allowed: {}", Self::ALL.join(", ")))),
         }
     }
+
+    /// The name, as configurations spell it.
+    pub fn as_str(self) -> &'static str {
+        Self::ALL[Self::VARIANTS.iter().position(|&v| v == self).unwrap_or(0)]
+    }
+
+    /// Whether it is one of the protocol tests ([`crate::leader::protocol`]).
+    pub fn is_protocol(self) -> bool {
+        matches!(self, Self::Ccrs | Self::Ccrm | Self::Ccrb | Self::CutIn | Self::CutOut)
+    }
+}
+
+/// Another car ahead of the follower: a kinematic car on a scripted path, like a scripted
+/// leader, that the follower's sensors track when it becomes the nearest car in its path
+/// ([`crate::sensing::target`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrafficCar {
+    /// Its speed over time and heading over distance.
+    pub path: LeaderPath,
+    /// Its initial state (heading 0).
+    pub start: LeaderState,
+    /// Its position across the road at the start [m] (a lane centre, or offset from one).
+    pub lateral: f64,
 }
 
 /// Everything that defines one episode: the leader's script and both cars' start.
@@ -71,6 +106,10 @@ pub struct Scenario {
     /// The drivable extent `(right, left)` across the road [m], in the reference of
     /// [`crate::sim::Truth::road_lateral`]: beyond it the follower has left the road.
     pub edges: (f64, f64),
+    /// Other cars ahead (scripted), besides the leader: the follower's target switches between
+    /// them ([`crate::sensing::target`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub traffic: Vec<TrafficCar>,
 }
 
 impl Scenario {
@@ -103,6 +142,7 @@ impl Scenario {
             ScenarioName::Random => Self::random(vehicle, road, random, seed),
             ScenarioName::Trajectory => Err(inconsistent("", "scenario", "\"trajectory\" needs a trajectory set: make the env with trajectory={\"file\": PATH}")),
             ScenarioName::Excitation => Err(inconsistent("", "scenario", "\"excitation\" is built from its section (Scenario::excitation)")),
+            n => Err(inconsistent("", "scenario", format!("{:?} is built from the protocol section (ProtocolParams::scenario)", n.as_str()))),
         }
     }
 
@@ -122,6 +162,7 @@ impl Scenario {
             follower_start: VehicleState { vx: v, ..Default::default() },
             duration: 20.0,
             edges: road.edges(),
+            traffic: Vec::new(),
         })
     }
 
@@ -145,6 +186,7 @@ impl Scenario {
             follower_start: VehicleState { y: road.lane_center(1), vx: 60.0 / 3.6, ..Default::default() },
             duration: 80.0,
             edges: road.edges(),
+            traffic: Vec::new(),
         })
     }
 
@@ -185,6 +227,7 @@ impl Scenario {
             follower_start: VehicleState { y: road.lane_center(follower_lane) + jitter, psi, vx, ..Default::default() },
             duration: p.duration,
             edges: road.edges(),
+            traffic: Vec::new(),
         })
     }
 
@@ -203,6 +246,7 @@ impl Scenario {
             follower_start: VehicleState { vx: v0, ..Default::default() },
             duration,
             edges: road.edges(),
+            traffic: Vec::new(),
         })
     }
 
@@ -214,6 +258,16 @@ impl Scenario {
         check(prefix, "follower_start.vx", f.vx, Interval::closed(0.0, 100.0))?;
         for (n, v) in [("x", f.x), ("y", f.y), ("psi", f.psi), ("vy", f.vy), ("r", f.r)] {
             check(prefix, &format!("follower_start.{n}"), v, Interval::FINITE)?;
+        }
+        if !self.traffic.is_empty() && self.leader.scripted().is_none() {
+            return Err(inconsistent(prefix, "traffic", "other cars run beside a scripted leader only"));
+        }
+        for (k, car) in self.traffic.iter().enumerate() {
+            let p = format!("{}.traffic[{k}]", if prefix.is_empty() { "scenario" } else { prefix });
+            car.path.validate(&join(&p, "path"))?;
+            for (n, v) in [("start.x", car.start.x), ("start.y", car.start.y), ("lateral", car.lateral)] {
+                check(&p, n, v, Interval::FINITE)?;
+            }
         }
         Ok(())
     }

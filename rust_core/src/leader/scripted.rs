@@ -365,6 +365,17 @@ impl HeadingProfile {
         }
     }
 
+    /// How far along the initial heading (X) the path gets over its first `s` metres: the
+    /// integral of `cos psi` (Simpson's rule on 1 m panels, or finer: exact to rounding for the
+    /// smooth steps over metres).
+    pub fn advance_along(&self, s: f64) -> f64 {
+        let n = (2.0 * (s.abs() / 2.0).ceil()).max(2.0) as usize * 4;
+        let h = s / n as f64;
+        let f = |k: usize| self.at(k as f64 * h).cos;
+        let inner: f64 = (1..n).map(|k| if k % 2 == 1 { 4.0 * f(k) } else { 2.0 * f(k) }).sum();
+        h / 3.0 * (f(0) + inner + f(n))
+    }
+
     /// The two steps of a lane change that moves the path sideways by exactly `offset` [m]
     /// (positive to the left) over `length` [m] of travel from `start`: heading goes up and
     /// back down by the amplitude solved below, so the path ends parallel to where it began.

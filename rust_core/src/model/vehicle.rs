@@ -20,6 +20,8 @@ pub const GRAVITY: f64 = 9.81;
 pub const FRONT_OVERHANG: f64 = 0.9;
 /// Body behind the rear axle [m].
 pub const REAR_OVERHANG: f64 = 1.0;
+/// The car's width [m]: to draw cars and to place a protocol's offset target.
+pub const WIDTH: f64 = 1.8;
 
 /// Defines [`VehicleParams`] and [`VehicleOverrides`] from one list of fields, so that the
 /// overrides (the reference controller's beliefs, per-vehicle differences) can never miss a

@@ -43,6 +43,9 @@ pub struct Measurement<L = f64> {
 /// Number of measured channels.
 pub const CHANNELS: usize = 8;
 
+/// The channels that measure the car in front (`vxl`, `dxr`, `dyr`, `psi_r`).
+const RELATIVE: [usize; 4] = [0, 5, 6, 7];
+
 impl<L: Real> Measurement<L> {
     fn to_array(self) -> [L; CHANNELS] {
         [self.vxl, self.vxs, self.psi_s, self.rs, self.vys, self.dxr, self.dyr, self.psi_r]
@@ -223,6 +226,16 @@ impl SampledChannel {
         self.held
     }
 
+    /// Restarts on a new signal `truth` (a new track): its history is the value now, and the
+    /// reading is taken now (with noise, never lost).
+    pub fn restart(&mut self, truth: f64, rng: &mut ChaCha8Rng) -> f64 {
+        self.delay.fill(truth);
+        let ch = self.params;
+        let noise = if ch.noise_std > 0.0 { ch.noise_std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng) } else { 0.0 };
+        self.held = truth + noise;
+        self.held
+    }
+
     /// Checks a restored channel.
     pub fn validate(&self, field: &str) -> Result<()> {
         self.delay.validate(field)
@@ -279,6 +292,20 @@ impl Sensors {
 
     /// The last reading.
     pub fn last(&self) -> Measurement {
+        Measurement::from_array(self.held)
+    }
+
+    /// A new target ([`crate::sensing::target`]): the channels on the car in front (its speed,
+    /// `dxr`, `dyr`, `psi_r`) restart on its true values `truth`; returns the reading.
+    pub fn restart_track(&mut self, truth: &Measurement) -> Measurement {
+        let t = truth.to_array();
+        if self.ideal {
+            self.held = t;
+            return *truth;
+        }
+        for i in RELATIVE {
+            self.held[i] = self.channels[i].restart(t[i], &mut self.rng);
+        }
         Measurement::from_array(self.held)
     }
 

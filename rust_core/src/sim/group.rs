@@ -64,13 +64,14 @@ impl<L: Real> Sim<L> {
         if sims.iter().any(|s| s.dt != dt || s.substeps != substeps || s.len() != n) {
             return Err(inconsistent("", "timing", "the envs stepped together must share their rates and followers"));
         }
-        let mut out = Self { envs: sims.iter().map(|s| s.envs[0].clone()).collect(), rows: Vec::with_capacity(n), leaders: LeaderLanes::default(), leader_lr: L::splat(0.0), dt, substeps };
+        let mut out = Self { envs: sims.iter().map(|s| s.envs[0].clone()).collect(), rows: Vec::with_capacity(n), leaders: LeaderLanes::default(), leader_lr: L::splat(0.0), dt, substeps, traffic: false };
         let envs: Vec<&Env> = out.envs.iter().collect();
         out.rows = (0..n).map(|i| Row::gather(&envs, i)).collect();
         for (j, s) in sims.iter().enumerate() {
             out.copy_lane(j, s);
             out.load_leader(j);
         }
+        out.traffic = sims.iter().any(|s| s.traffic);
         Ok(out)
     }
 
@@ -89,6 +90,7 @@ impl<L: Real> Sim<L> {
         }
         self.copy_lane(j, sim);
         self.load_leader(j);
+        self.traffic = self.envs.iter().any(|e| !e.traffic.is_empty());
         Ok(())
     }
 

@@ -105,6 +105,28 @@ impl<'a, L: Real> Lane<'a, L> {
         self.sim.rows.iter().all(|r| r.vehicle.lane(self.j).is_finite()) && self.env().leader.is_finite()
     }
 
+    /// Which car ahead the first follower tracks: 0 the scenario's leader, `k` its traffic car
+    /// `k - 1` ([`crate::sensing::target`]).
+    pub fn target(&self) -> usize {
+        self.env().target
+    }
+
+    /// How many times the target has switched this episode.
+    pub fn switches(&self) -> u32 {
+        self.env().switches
+    }
+
+    /// Whether the target switched at the end of the last control period.
+    pub fn switched(&self) -> bool {
+        self.env().switched_at == Some(self.env().step)
+    }
+
+    /// Every car ahead (the leader, then the scenario's traffic): CG position and heading
+    /// `(x, y, psi)`.
+    pub fn cars_ahead(&self) -> Vec<(f64, f64, f64)> {
+        self.sim.cars_ahead(self.j).iter().map(|(p, _, _)| (p.x, p.y, p.psi)).collect()
+    }
+
     /// A copy of the full state, to branch rollouts.
     pub fn state(&self) -> SimState {
         let env = self.env();
@@ -127,7 +149,17 @@ impl<'a, L: Real> Lane<'a, L> {
                 }
             })
             .collect();
-        SimState { scenario: env.scenario.clone(), step: env.step, leader: env.leader, followers }
+        SimState {
+            scenario: env.scenario.clone(),
+            step: env.step,
+            leader: env.leader,
+            followers,
+            traffic: env.traffic.iter().map(|c| c.st).collect(),
+            target: env.target,
+            switches: env.switches,
+            switched_at: env.switched_at,
+            path_lane: env.path_lane,
+        }
     }
 
     /// The leader's motion now.
@@ -161,6 +193,10 @@ impl<'a, L: Real> Lane<'a, L> {
             let f = self.sim.rows[i].vehicle.lane(self.j);
             let p = &env.models[i].params;
             let (l, k, lr) = match ahead {
+                None if env.target > 0 => {
+                    let (car, c) = (&env.traffic[env.target - 1], &env.scenario.traffic[env.target - 1]);
+                    (car.st, c.path.kinematics_at(time, &car.h), env.p.leader.lr)
+                }
                 None => (env.leader, k0, env.p.leader.lr),
                 Some((v, dv, (sin_psi, cos_psi))) => {
                     let d = out[i - 1].accel;
@@ -179,9 +215,18 @@ impl<'a, L: Real> Lane<'a, L> {
                 // The pair: across the road, the follower sits where the leader does plus `dyr`
                 // (to the angles' first order: off by `gap psi_lane` while the leader changes
                 // lanes; kept, as the pair's numbers are the paper's).
-                LeaderModel::Scripted(_) if n == 1 => {
+                LeaderModel::Scripted(_) if n == 1 && env.traffic.is_empty() => {
                     let lateral = env.scenario.leader_lateral + l.lane_offset + rel.dyr;
                     (lateral, lateral - rel.dyr, k.psi - k.psi_lane)
+                }
+                // With other cars (the protocols' straight roads), exactly: the front axle's
+                // offset across the road from the tracked car's CG, at the road's heading there.
+                LeaderModel::Scripted(_) if n == 1 => {
+                    let start = if env.target > 0 { env.scenario.traffic[env.target - 1].lateral } else { env.scenario.leader_lateral };
+                    let (road, car) = (k.psi - k.psi_lane, start + l.lane_offset);
+                    let (sin, cos) = road.sin_cos();
+                    let me = (f.x + p.lf * trig.1, f.y + p.lf * trig.0);
+                    (car - (me.0 - l.x) * sin + (me.1 - l.y) * cos, car, road)
                 }
                 // A string, along the road: each front axle's offset across the road from the car
                 // in front's (the leader's CG for the first) at the road's heading at their
@@ -223,6 +268,8 @@ impl<'a, L: Real> Lane<'a, L> {
                 road_lateral,
                 road_lateral_leader,
                 road_heading,
+                target: if i == 0 { env.target } else { 0 },
+                switched: i == 0 && self.switched(),
             };
         }
     }

@@ -16,6 +16,7 @@
 pub mod group;
 pub mod lane;
 pub mod platoon;
+mod traffic;
 
 pub use lane::Lane;
 
@@ -35,9 +36,11 @@ use crate::model::tire::Adhesion;
 use crate::model::vehicle::{Command, Plant, VehicleModel, VehicleParams, VehicleState};
 use crate::rng::mix;
 use crate::sensing::observer::{Estimates, ObserverLanes, ObserverParams, Observers};
+use crate::sensing::target::TargetParams;
 use crate::sensing::sensors::{Measurement, Sensors};
 use crate::sensing::v2v::{V2vLink, V2vParams};
 use crate::sim::platoon::FollowerParams;
+use crate::sim::traffic::Car;
 
 /// Simulation and control rates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -102,6 +105,10 @@ pub struct SimParams {
     pub observer: ObserverParams,
     /// The V2V link from each car to the one behind it (CACC platoons only).
     pub v2v: Option<V2vParams>,
+    /// Which car ahead the first follower tracks, when a scenario has several.
+    pub target: TargetParams,
+    /// The road's lane width [m] and lanes (lane `k`'s centre is `k` widths left of lane 0's).
+    pub lanes: (f64, u32),
 }
 
 /// The plant's exact state of one follower and its predecessor at one instant. For logging,
@@ -132,6 +139,11 @@ pub struct Truth {
     pub road_lateral_leader: f64,
     /// The road's heading at the leader [rad].
     pub road_heading: f64,
+    /// Which car ahead is the predecessor: 0 the scenario's leader, `k` its traffic car `k - 1`
+    /// (always 0 behind the first follower).
+    pub target: usize,
+    /// Whether the target switched at the end of the last control period.
+    pub switched: bool,
 }
 
 impl Truth {
@@ -170,6 +182,22 @@ pub struct SimState {
     pub leader: LeaderState,
     /// The followers, front to back.
     pub followers: Vec<FollowerState>,
+    /// The scenario's other cars ahead (its `traffic`, in order).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub traffic: Vec<LeaderState>,
+    /// Which car ahead the first follower tracks ([`Truth::target`]).
+    #[serde(default)]
+    pub target: usize,
+    /// How many times the target switched.
+    #[serde(default)]
+    pub switches: u32,
+    /// The physics step at which it last switched.
+    #[serde(default)]
+    pub switched_at: Option<u64>,
+    /// The centre across the road of the lane the follower started in, its path's
+    /// ([`crate::sensing::target`]).
+    #[serde(default)]
+    pub path_lane: f64,
 }
 
 /// Seed of follower `i`'s sensor noise from the episode's noise seed (follower 0: the seed).
@@ -202,7 +230,17 @@ struct Env {
     observers: Vec<Observers>,
     /// Whether each follower's actuators are ideal (the paper's: the plant sees the command).
     ideal: Vec<bool>,
+    /// The scenario's other cars ahead, advanced lane by lane.
+    traffic: Vec<Car>,
+    /// Which car ahead the first follower tracks ([`Truth::target`]).
+    target: usize,
+    /// How many times the target switched, and at which physics step it last did.
+    switches: u32,
+    switched_at: Option<u64>,
+    /// The centre across the road of the follower's path's lane.
+    path_lane: f64,
 }
+
 
 /// One follower of every lane: what it computes at the physics rate, in the number type `L`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -245,6 +283,8 @@ pub struct Sim<L: Real = f64> {
     /// Physics step [s] and steps per control step, shared by every lane.
     dt: f64,
     substeps: u32,
+    /// Whether any env has other cars ahead (a scenario's traffic).
+    traffic: bool,
 }
 
 impl Sim {
@@ -258,6 +298,11 @@ impl Sim {
         let (hz, dt) = (p.timing.physics_hz, p.timing.physics_dt());
         let state = SimState {
             leader: scenario.leader_start,
+            traffic: scenario.traffic.iter().map(|c| c.start).collect(),
+            target: 0,
+            switches: 0,
+            switched_at: None,
+            path_lane: 0.0,
             scenario,
             step: 0,
             followers: followers
@@ -277,10 +322,18 @@ impl Sim {
         let models = followers.iter().map(|f| VehicleModel::on_road(&f.vehicle, p.adhesion)).collect();
         let ideal = followers.iter().map(|f| f.actuators.is_ideal()).collect();
         let mut sim = Self::of_state(p, models, ideal, state);
+        if sim.traffic {
+            sim.envs[0].path_lane = sim.lane_of_follower(0);
+            let target = sim.select(0);
+            sim.envs[0].target = target;
+        }
         // The first readings, from which the observers start (and the first V2V packet).
         let vxl = sim.envs[0].scenario.leader.initial_speed();
         let accel0 = sim.lane(0).kinematics().accel;
-        let leaders = sim.leaders();
+        let (mut leaders, mut vxl) = (sim.leaders(), vxl);
+        if sim.traffic {
+            sim.aim(&mut leaders, &mut vxl);
+        }
         for i in 0..sim.len() {
             let truth = sim.measurable(&leaders, i, vxl);
             let first = sim.envs[0].sensors[i].measure(&truth.lane(0), 0);
@@ -299,6 +352,8 @@ impl Sim {
     /// `st`.
     fn of_state(p: &SimParams, models: Vec<VehicleModel>, ideal: Vec<bool>, st: SimState) -> Self {
         let f = &st.followers;
+        let t = st.step as f64 * p.timing.physics_dt();
+        let traffic = st.scenario.traffic.iter().zip(&st.traffic).map(|(c, s)| Car { st: *s, h: c.path.heading.at(s.s), v: c.path.speed.at(t).0 }).collect();
         let env = Env {
             p: *p,
             step: st.step,
@@ -312,9 +367,15 @@ impl Sim {
             v2v: f.iter().map(|f| f.v2v.clone()).collect(),
             observers: f.iter().map(|f| f.observers).collect(),
             ideal,
+            traffic,
+            target: st.target,
+            switches: st.switches,
+            switched_at: st.switched_at,
+            path_lane: st.path_lane,
         };
         let rows = f.iter().enumerate().map(|(i, f)| Row::of(&env, i, f)).collect();
-        let mut sim = Self { envs: vec![env], rows, leaders: LeaderLanes::default(), leader_lr: p.leader.lr, dt: p.timing.physics_dt(), substeps: p.timing.substeps() };
+        let traffic = !env.traffic.is_empty();
+        let mut sim = Self { envs: vec![env], rows, leaders: LeaderLanes::default(), leader_lr: p.leader.lr, dt: p.timing.physics_dt(), substeps: p.timing.substeps(), traffic };
         sim.load_leader(0);
         sim
     }
@@ -325,8 +386,11 @@ impl Sim {
         if st.followers.len() != self.len() {
             return Err(Error::State(format!("the state has {} followers, this env {}", st.followers.len(), self.len())));
         }
-        if !(st.followers.iter().all(|f| f.vehicle.is_finite()) && st.leader.is_finite()) {
+        if !(st.followers.iter().all(|f| f.vehicle.is_finite()) && st.leader.is_finite() && st.traffic.iter().all(LeaderState::is_finite)) {
             return Err(Error::State("state holds non-finite values".into()));
+        }
+        if st.traffic.len() != st.scenario.traffic.len() || st.target > st.traffic.len() {
+            return Err(Error::State(format!("the state tracks car {} of {} and holds {} other cars' states", st.target, st.scenario.traffic.len() + 1, st.traffic.len())));
         }
         for f in &st.followers {
             f.sensors.validate()?;
@@ -569,6 +633,14 @@ impl<L: Stepped> Sim<L> {
             let env = &mut self.envs[j];
             env.leader = self.leaders.lane(j).0;
             env.heading = env.scenario.leader.heading(env.step as f64 * self.dt, &env.leader);
+            for (car, c) in env.traffic.iter_mut().zip(&env.scenario.traffic) {
+                car.h = c.path.heading.at(car.st.s);
+            }
+        }
+        if self.traffic {
+            for j in (0..w).filter(|&j| L::mask_lane(active, j)) {
+                self.retarget(j);
+            }
         }
         Ok(())
     }
@@ -614,12 +686,18 @@ impl<L: Real> Sim<L> {
                 vxl.set_lane(j, v);
             }
         }
+        if self.traffic {
+            self.advance_traffic(t, active);
+        }
         for (j, env) in self.envs.iter_mut().enumerate() {
             if L::mask_lane(active, j) {
                 env.step += 1;
             }
         }
-        let leaders = self.leaders();
+        let mut leaders = self.leaders();
+        if self.traffic {
+            self.aim(&mut leaders, &mut vxl);
+        }
         for i in 0..self.len() {
             let truth = self.measurable(&leaders, i, vxl);
             let row = &mut self.rows[i];

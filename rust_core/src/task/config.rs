@@ -12,6 +12,8 @@ use crate::control::spacing::SpacingPolicy;
 use crate::error::{Error, Result, inconsistent};
 use crate::leader::{Scenario, ScenarioName};
 use crate::leader::excitation::ExcitationParams;
+use crate::leader::protocol::ProtocolParams;
+use crate::sensing::target::TargetParams;
 use crate::leader::random::RandomScenarioParams;
 use crate::leader::recorded::TrajectoryParams;
 use crate::model::actuator::ActuatorParams;
@@ -41,6 +43,10 @@ pub struct Config {
     pub trajectory: TrajectoryParams,
     /// Settings of the excitation scenario (string stability).
     pub excitation: ExcitationParams,
+    /// Parameters of the protocol scenarios (`ccrs`, `ccrm`, `ccrb`, `cut_in`, `cut_out`).
+    pub protocol: ProtocolParams,
+    /// Which car ahead the follower tracks when there are several.
+    pub target: TargetParams,
     /// Rates.
     pub timing: TimingParams,
     /// Both cars' parameters (the leader uses only the geometry).
@@ -84,6 +90,11 @@ impl Config {
         self.random.validate("random")?;
         self.trajectory.validate("trajectory")?;
         self.excitation.validate("excitation")?;
+        self.target.validate("target")?;
+        self.protocol.validate("protocol", self.scenario, &self.vehicle, &self.road, |v| self.spacing.desired_gap(v))?;
+        if matches!(self.scenario, ScenarioName::CutIn | ScenarioName::CutOut) && self.platoon.followers > 1 {
+            return Err(inconsistent("platoon", "followers", format!("{:?} runs the pair: its other cars are tracked by one follower", self.scenario.as_str())));
+        }
         self.sensors.validate("sensors", self.timing.physics_hz)?;
         self.actuators.validate("actuators")?;
         self.observer.validate("observer")?;
@@ -134,6 +145,8 @@ impl Config {
             adhesion: self.road.adhesion(),
             observer: self.observer,
             v2v: (self.platoon.controller == Autopilot::Cacc).then_some(self.v2v),
+            target: self.target,
+            lanes: (self.road.lane_width, self.road.lanes),
         }
     }
 

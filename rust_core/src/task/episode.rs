@@ -127,6 +127,7 @@ impl Draw {
                 recorded::scenario(set, seed, &cfg.trajectory, &e.vehicle, &e.road, gap)
             }
             (_, ScenarioName::Excitation) => Scenario::excitation(&e.vehicle, &e.road, &cfg.excitation, &cfg.random, gap, seed),
+            (_, name) if name.is_protocol() => cfg.protocol.scenario(name, &e.vehicle, &e.road, gap),
             _ => Scenario::build(cfg.scenario, &e.vehicle, &e.road, &cfg.random, seed),
         }
     }

@@ -8,8 +8,10 @@ use crate::sim::Truth;
 use crate::task::termination::TerminationReason;
 
 /// Names of the per-step diagnostics, in the order of [`info_row`]. SI units,
-/// angles in rad; `*_true` are the plant's exact values, `*_est` the observers'.
-pub const INFO_FIELDS: [&str; 45] = [
+/// angles in rad; `*_true` are the plant's exact values, `*_est` the observers'. `target` is the
+/// car ahead the follower tracks (0 the scenario's leader, `k` its other car `k - 1`; the
+/// `*_leader` fields are that car's), `target_switched` 1 in the step a switch ended.
+pub const INFO_FIELDS: [&str; 47] = [
     "t",
     "gap",
     "desired_gap",
@@ -54,6 +56,8 @@ pub const INFO_FIELDS: [&str; 45] = [
     "observers_converged",
     "base_torque",
     "base_steering",
+    "target",
+    "target_switched",
     "termination_code",
 ];
 
@@ -115,6 +119,8 @@ pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command,
         e.converged.iter().filter(|&&c| c).count() as f64,
         base[0],
         base[1],
+        t.target as f64,
+        f64::from(u8::from(t.switched)),
         reason.map_or(0.0, |r| r.code() as f64),
     ]
 }

@@ -208,6 +208,7 @@ fn recorded_truth(r: &RecordedLeader, tau: f64, v: &VehicleParams) -> Option<Tru
         road_lateral: road.lateral,
         road_lateral_leader: road.lateral_leader,
         road_heading: road.heading,
+        ..Default::default()
     })
 }
 

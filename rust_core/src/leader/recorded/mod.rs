@@ -249,5 +249,6 @@ pub fn scenario(set: &TrajectorySet, seed: u64, p: &TrajectoryParams, vehicle: &
         follower_start,
         duration,
         edges,
+        traffic: Vec::new(),
     })
 }
