@@ -22,6 +22,7 @@ __all__ = [
     "FRONT_OVERHANG",
     "MAX_FOLLOWERS",
     "REAR_OVERHANG",
+    "WIDTH",
     "SIMD",
     "ClassicalController",
     "CoreBatch",
@@ -52,6 +53,7 @@ AUTOPILOTS: list[str]
 MAX_FOLLOWERS: int
 FRONT_OVERHANG: float
 REAR_OVERHANG: float
+WIDTH: float
 SIMD: str
 __version__: str
 
@@ -91,6 +93,7 @@ class CoreEnv:
     def replay_recorded(self) -> _Record | None: ...
     def run_autopilots(self) -> _Record: ...
     def road_outline(self, behind: float, ahead: float) -> dict[str, Any]: ...
+    def cars_ahead(self) -> list[tuple[float, float, float]]: ...
     @property
     def rows(self) -> int: ...
     @property

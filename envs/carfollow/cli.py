@@ -16,6 +16,14 @@ carfollow benchmark --policies smc idm pd random PATH.zip PATH.rllib 'LABEL=GLOB
     on the same held-out episodes; writes leaderboard.md, leaderboard.json and heat maps of
     the score and of the failure rate. --ray spreads the runs over a Ray cluster's CPUs.
 
+carfollow protocol --policies smc idm pd ... [--protocols ccrs ccrm ccrb cut_in cut_out] [--seeds N]
+                   [--condition NAME] [--set SECTION.FIELD=VALUE ...] --out DIR
+    The field's test protocols: every test of Euro NCAP's CCRs (10-80 km/h), CCRm (30-80 km/h)
+    and CCRb (12/40 m, 2/6 m/s^2) grids and of the ACC cut-in and cut-out grids per policy;
+    writes protocol.md (per test: collision, impact speed, speed reduction, minimum gap and TTC,
+    decelerations, jerk, the ISO 15622 limits broken; the speed from which each policy collides),
+    protocol.json and protocol.png.
+
 carfollow import-trajectories --format highd|ngsim|sumo-fcd IN ... --out FILE [--min-duration S]
     Converts highD recordings (XX_tracks.csv beside its meta files), NGSIM trajectory files or
     SUMO FCD output into the trajectory format (.csv or .npz): one trajectory per
@@ -147,6 +155,21 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_protocol(args: argparse.Namespace) -> int:
+    from carfollow import benchmark, protocol
+
+    policies = benchmark.parse_policies(args.policies)
+    if args.seeds < 1:
+        raise carfollow.ConfigError(f"--seeds = {args.seeds}; allowed: an integer >= 1")
+    over = parse_set(args.set or [])
+    data = protocol.run(policies, args.protocols, list(range(args.seeds)), args.condition, over, not args.quiet)
+    paths = protocol.write(data, args.out)
+    md = paths[1].read_text()
+    print(md[: md.index("\n## ", md.index("## Collisions from") + 5)].rstrip())
+    print(f"\nwrote {', '.join(p.name for p in paths)} to {args.out}")
+    return 0
+
+
 def _cmd_import(args: argparse.Namespace) -> int:
     from carfollow.trajectories import highd, ngsim, sumo, write
 
@@ -255,6 +278,19 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--list", action="store_true", help="list the conditions and exit")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(run=_cmd_benchmark)
+    r = sub.add_parser("protocol", help="Euro NCAP car-to-car rear and ACC cut-in/cut-out test grids per policy")
+    r.add_argument("--policies", nargs="+", default=["smc", "idm", "pd"],
+                   help="as for benchmark: smc, idm, pd, mpc, pretrained:NAME, PATH.zip, 'LABEL=GLOB'")  # fmt: skip
+    r.add_argument("--protocols", nargs="+", choices=["ccrs", "ccrm", "ccrb", "cut_in", "cut_out"],
+                   help="a subset (default: all)")  # fmt: skip
+    r.add_argument("--seeds", type=int, default=1, help="seeds per test (sensor noise; default 1)")
+    r.add_argument("--condition", default="nominal", help="a benchmark condition to run the tests in (default nominal)")
+    r.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="any configuration field over the condition's, e.g. spacing.standstill_gap=4 "
+                        "(repeatable)")  # fmt: skip
+    r.add_argument("--out", type=Path, required=True, help="output directory")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(run=_cmd_protocol)
     m = sub.add_parser("import-trajectories", help="convert highD, NGSIM or SUMO FCD files to the trajectory format")
     m.add_argument("--format", required=True, choices=["highd", "ngsim", "sumo-fcd"])
     m.add_argument("inputs", nargs="+", metavar="IN", help="highD XX_tracks.csv, NGSIM .csv/.txt, or SUMO FCD .xml")

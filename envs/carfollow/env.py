@@ -108,7 +108,12 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Scenarios: ``"lane_change"`` and ``"stop_and_go"`` (the paper's two maneuvers) and
     ``"random"`` (a new seeded leader behaviour every reset: cruising, speed changes, hard
-    braking to standstill and pull-away, lane changes both ways, curves).
+    braking to standstill and pull-away, lane changes both ways, curves); the test protocols
+    ``"ccrs"``, ``"ccrm"``, ``"ccrb"`` (Euro NCAP car-to-car rear), ``"cut_in"`` and ``"cut_out"``
+    (ACC tests with a second car ahead), parameterised by ``protocol={...}``. With several cars
+    ahead the sensors track the nearest one in the follower's lane (``target={"corridor",
+    "hysteresis"}``); a switch restarts them and the observers on the new car, and
+    ``info["target"]``, ``info["target_switched"]`` report it.
 
     ## Action Space
 
@@ -270,6 +275,8 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         randomize: dict[str, Any] | None = None,
         trajectory: dict[str, Any] | None = None,
         excitation: dict[str, Any] | None = None,
+        protocol: dict[str, Any] | None = None,
+        target: dict[str, Any] | None = None,
         platoon: dict[str, Any] | None = None,
         v2v: dict[str, Any] | None = None,
         action: dict[str, Any] | None = None,
@@ -292,6 +299,8 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             randomize=randomize,
             trajectory=trajectory,
             excitation=excitation,
+            protocol=protocol,
+            target=target,
             platoon=platoon,
             v2v=v2v,
             action=action,
@@ -343,7 +352,7 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = Renderer(self.config, human=self.render_mode == "human")
         road = self._core.road_outline(ROAD_BEHIND, ROAD_AHEAD)
         if self._core.rows == 1:
-            frame = self._renderer.draw(self._core.info(), road)
+            frame = self._renderer.draw(self._core.info(), road, cars_ahead=self._core.cars_ahead())
         else:
             infos = [dict(zip(_core.INFO_FIELDS, row, strict=True)) for row in self._core.rows_now()[1]]
             frame = self._renderer.draw(infos, road, self._core.primary)

@@ -71,12 +71,13 @@ def episodes(
     seeds: Sequence[int],
     sections: Mapping[str, Any] | None = None,
     policy: Any = None,
+    series: Sequence[str] = SERIES,
 ) -> list[Episode]:
     """Plays one episode per ``(scenarios[i], seeds[i])`` with the policy ``spec`` (``"smc"``,
     ``"idm"``, ``"pd"``, ``"random"``, ``"recorded"`` or a model path; or ``policy``, already made
     for these envs), all at once in one native vector env configured by ``sections`` (merged over
     the policy's :func:`agent_kwargs`); returns each episode's record of the diagnostics the
-    metrics read (``carfollow.metrics.SERIES``)."""
+    metrics read (``carfollow.metrics.SERIES``; or ``series``)."""
     n = len(seeds)
     if len(scenarios) != n:
         raise ValueError(f"{len(scenarios)} scenarios for {n} seeds")
@@ -86,8 +87,11 @@ def episodes(
     vec = CarFollowVectorEnv(num_envs=n, scenario=list(scenarios), **kwargs)
     if policy is None:
         policy = make_policy(spec, vec)
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset()  # a policy made before (for other episodes) starts these fresh
     obs, info = vec.reset(seed=list(seeds))
-    series: dict[str, list[np.ndarray]] = {k: [info[k].copy()] for k in SERIES}
+    record: dict[str, list[np.ndarray]] = {k: [info[k].copy()] for k in series}
     rewards: list[np.ndarray] = []
     actions: list[np.ndarray] = []
     active = np.ones(n, bool)
@@ -97,8 +101,8 @@ def episodes(
     while active.any():
         action, state = policy.predict(obs, state=state, deterministic=True)
         obs, reward, terminated, truncated, info = vec.step(action)
-        for k in SERIES:
-            series[k].append(info[k].copy())
+        for k in series:
+            record[k].append(info[k].copy())
         rewards.append(reward.copy())
         actions.append(np.asarray(action, dtype=np.float64).reshape(n, 2))
         ended = active & (terminated | truncated)
@@ -109,7 +113,7 @@ def episodes(
                 reasons[i] = ANOTHER_VEHICLE
         ended_at[ended] = len(rewards)
         active &= ~ended
-    cols = {k: np.stack(v) for k, v in series.items()}
+    cols = {k: np.stack(v) for k, v in record.items()}
     r, a = np.stack(rewards), np.stack(actions)
     out = []
     for j in range(n):

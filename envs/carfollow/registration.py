@@ -19,6 +19,12 @@ ENV_IDS = {
     "carfollow/Trajectory-v0": "trajectory",
     "carfollow/Traffic-v0": "trajectory",
     "carfollow/Platoon-v0": "random",
+    # The field's test protocols (section `protocol`): Euro NCAP car-to-car rear, ACC cut-in/out.
+    "carfollow/CCRs-v0": "ccrs",
+    "carfollow/CCRm-v0": "ccrm",
+    "carfollow/CCRb-v0": "ccrb",
+    "carfollow/CutIn-v0": "cut_in",
+    "carfollow/CutOut-v0": "cut_out",
 }
 
 #: Registered keyword arguments beside the scenario.

@@ -14,8 +14,8 @@ from carfollow import _core
 
 __all__ = ["ROAD_AHEAD", "ROAD_BEHIND", "Renderer"]
 
-# The car's width [m] (its overhangs beyond the axles are the core's).
-_WIDTH = 1.8
+# The car's width [m] and its overhangs beyond the axles are the core's.
+_WIDTH = _core.WIDTH
 # The view: at least 80 m along the road, both cars and 20 m around them; the axes' aspect.
 _VIEW_MIN, _VIEW_MARGIN, _ASPECT = 80.0, 20.0, 0.32
 _TRAIL = 400
@@ -73,6 +73,8 @@ class Renderer:
         self._trails: list[Any] = []
         self._gaps: list[Any] = []
         self._history: list[deque[tuple[float, float]]] = []
+        self._others: list[Any] = []  # the scenario's other cars ahead (not tracked now)
+        self._target = 0
 
     def _grow(self, n: int) -> None:
         """Artists for a leader and ``n`` followers (the first follower orange, the rest lighter)."""
@@ -87,12 +89,30 @@ class Renderer:
             if k > 0:
                 self._gaps.append(self._ax.plot([], [], color="#ff5050", lw=1.5)[0])
 
-    def draw(self, info: dict[str, Any] | list[dict[str, Any]], road: dict[str, Any], primary: int = 0) -> np.ndarray:
+    def draw(
+        self,
+        info: dict[str, Any] | list[dict[str, Any]],
+        road: dict[str, Any],
+        primary: int = 0,
+        cars_ahead: list[tuple[float, float, float]] | None = None,
+    ) -> np.ndarray:
         """A frame of the state in ``info`` (the diagnostics of each follower, front to back, or
         of the pair's one) on ``road`` (the core's ``road_outline``); the title shows follower
-        ``primary``'s."""
+        ``primary``'s. ``cars_ahead`` (the core's): every car ahead, the tracked one
+        (``info["target"]``) drawn as the leader, the others grey."""
         rows = info if isinstance(info, list) else [info]
         self._grow(len(rows))
+        target = int(rows[0].get("target", 0))
+        if target != self._target:
+            self._history[0].clear()  # a new car tracked: its trail starts here
+        self._target = target
+        others = [c for k, c in enumerate(cars_ahead or []) if k != target]
+        while len(self._others) < len(others):
+            car = self._polygon(np.zeros((4, 2)), closed=True, color="#b0b0b0")
+            self._ax.add_patch(car)
+            self._others.append(car)
+        for k, artist in enumerate(self._others):
+            artist.set_xy(_car(*others[k], self._lf, self._lr) if k < len(others) else np.zeros((4, 2)))
         poses = [(rows[0]["x_leader"], rows[0]["y_leader"], rows[0]["heading_leader"])]
         poses += [(r["x_follower"], r["y_follower"], r["heading_follower"]) for r in rows]
         if rows[0]["t"] == 0.0:
@@ -121,8 +141,9 @@ class Renderer:
             self._cars[k].set_xy(np.zeros((4, 2)))
             self._trails[k].set_data([], [])
             self._gaps[k - 1].set_data([], [])
-        # Follow the string: every car in view, whatever the gaps.
-        xs, ys = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+        # Follow the string: every car in view, whatever the gaps (other cars ahead: if near).
+        near = [c for c in others if abs(c[0] - poses[-1][0]) < 150.0]
+        xs, ys = np.array([p[0] for p in poses + near]), np.array([p[1] for p in poses + near])
         mx, my = (xs.max() + xs.min()) / 2, (ys.max() + ys.min()) / 2
         span = max(_VIEW_MIN, np.ptp(xs) + 2 * _VIEW_MARGIN, (np.ptp(ys) + 2 * _VIEW_MARGIN) / _ASPECT)
         half = span / 2

@@ -296,6 +296,12 @@ impl CoreEnv {
         to_python(py, &self.task.road_outline(behind.clamp(0.0, 1e4), ahead.clamp(0.0, 1e4)))
     }
 
+    /// Every car ahead of the follower, for drawing: `[(x, y, heading), ...]`, the scenario's
+    /// leader first, then its other cars (`info["target"]` indexes this list).
+    fn cars_ahead(&self) -> Vec<(f64, f64, f64)> {
+        self.task.sim().env().cars_ahead()
+    }
+
     /// The configuration the episode runs: the given one with its `randomize` draws.
     #[getter]
     fn episode_config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
@@ -561,6 +567,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_FOLLOWERS", crate::sim::platoon::MAX_FOLLOWERS)?;
     m.add("AUTOPILOTS", PyList::new(py, crate::control::autopilot::Autopilot::ALL)?)?;
     m.add("REAR_OVERHANG", crate::model::vehicle::REAR_OVERHANG)?;
+    m.add("WIDTH", crate::model::vehicle::WIDTH)?;
     m.add("OBS_BOUND", OBS_BOUND)?;
     m.add("CONTROLLER_STATE_LEN", CONTROLLER_STATE_LEN)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
