@@ -58,6 +58,9 @@ fn variants() -> Vec<(&'static str, Config)> {
         ("task_step_sensors", sensors),
         ("task_step_all_randomized", randomized),
         ("task_step_residual", residual),
+        // A test protocol with a second car ahead: the cut-in car advanced lane by lane, the
+        // target selected every control step and switched once per episode.
+        ("task_step_cut_in", Config { scenario: ScenarioName::CutIn, ..Default::default() }),
     ]
 }
 

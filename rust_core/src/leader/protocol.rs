@@ -151,6 +151,8 @@ impl ProtocolParams {
                 // The cut-in car must fit between the two when it crosses the line, and stay behind
                 // the car in front until it is in the lane.
                 let room = lead_bumpers - car_length(vehicle) - (vc - v).max(0.0) * 0.5 * self.lane_change_time;
+                // (to the centimetre, as the range is printed)
+                let room = (room * 100.0).floor() / 100.0;
                 if room <= 0.0 {
                     return Err(inconsistent(p, "speed", format!("at {:.0} km/h the car in front is {lead_bumpers:.1} m ahead: no room for a cut-in car", v / kmh)));
                 }
@@ -179,6 +181,8 @@ impl ProtocolParams {
                 check(p, "lane_change_time", self.lane_change_time, Interval::closed(1.0, 10.0))?;
                 // The car in front must clear the lane before it reaches the revealed car.
                 let clear = (v - vr) * CLEAR_SHARE * self.lane_change_time + 1.0;
+                // (to the centimetre, as the range is printed)
+                let clear = (clear * 100.0 - 1e-6).ceil() / 100.0;
                 let gap = self.gap.unwrap_or(40.0_f64.max(clear));
                 check(p, "gap", gap, Interval::closed(clear, 200.0)).map_err(|e| with_reason(e, "the car in front would reach the revealed car before it left the lane; a revealed car behind it is not revealed"))?;
                 let lead_gap = desired_gap(v);

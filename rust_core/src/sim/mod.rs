@@ -330,10 +330,7 @@ impl Sim {
         // The first readings, from which the observers start (and the first V2V packet).
         let vxl = sim.envs[0].scenario.leader.initial_speed();
         let accel0 = sim.lane(0).kinematics().accel;
-        let (mut leaders, mut vxl) = (sim.leaders(), vxl);
-        if sim.traffic {
-            sim.aim(&mut leaders, &mut vxl);
-        }
+        let (leaders, vxl) = if sim.traffic { sim.aim(sim.leaders(), vxl) } else { (sim.leaders(), vxl) };
         for i in 0..sim.len() {
             let truth = sim.measurable(&leaders, i, vxl);
             let first = sim.envs[0].sensors[i].measure(&truth.lane(0), 0);
@@ -650,14 +647,23 @@ impl<L: Real> Sim<L> {
     /// The control period's physics steps of the lanes in `active`.
     #[inline(always)]
     fn run(&mut self, active: L::Mask) {
-        for _ in 0..self.substeps {
-            self.substep(active);
+        // Compiled twice: without other cars ahead (every scenario but the protocols with
+        // traffic) the physics steps hold no trace of them.
+        if self.traffic {
+            for _ in 0..self.substeps {
+                self.substep::<true>(active);
+            }
+        } else {
+            for _ in 0..self.substeps {
+                self.substep::<false>(active);
+            }
         }
     }
 
-    /// One physics step of every lane (the own parts of the lanes in `active` only).
+    /// One physics step of every lane (the own parts of the lanes in `active` only); `TRAFFIC`:
+    /// some lane has other cars ahead.
     #[inline(always)]
-    fn substep(&mut self, active: L::Mask) {
+    fn substep<const TRAFFIC: bool>(&mut self, active: L::Mask) {
         let (dt, w) = (self.dt, self.lanes());
         for (i, row) in self.rows.iter_mut().enumerate() {
             // What reaches the plant: the command, or the actuators' lags after the dead time.
@@ -686,7 +692,7 @@ impl<L: Real> Sim<L> {
                 vxl.set_lane(j, v);
             }
         }
-        if self.traffic {
+        if TRAFFIC {
             self.advance_traffic(t, active);
         }
         for (j, env) in self.envs.iter_mut().enumerate() {
@@ -694,10 +700,7 @@ impl<L: Real> Sim<L> {
                 env.step += 1;
             }
         }
-        let mut leaders = self.leaders();
-        if self.traffic {
-            self.aim(&mut leaders, &mut vxl);
-        }
+        let (leaders, vxl) = if TRAFFIC { self.aim(self.leaders(), vxl) } else { (self.leaders(), vxl) };
         for i in 0..self.len() {
             let truth = self.measurable(&leaders, i, vxl);
             let row = &mut self.rows[i];

@@ -20,6 +20,8 @@ pub(super) struct Car {
 impl<L: Real> Sim<L> {
     /// Advances the other cars ahead of the lanes in `active` from their times `t` by a physics
     /// step, lane by lane (they are a test scenario's few, [`crate::leader::scripted::LeaderPath::advance`]'s numbers).
+    #[cold]
+    #[inline(never)]
     pub(super) fn advance_traffic(&mut self, t: L, active: L::Mask) {
         for (j, env) in self.envs.iter_mut().enumerate().filter(|(j, _)| L::mask_lane(active, *j)) {
             for (car, c) in env.traffic.iter_mut().zip(&env.scenario.traffic) {
@@ -29,16 +31,19 @@ impl<L: Real> Sim<L> {
         }
     }
 
-    /// The first follower's sensors aim at each lane's target: the lanes tracking another car
-    /// than the leader take its pose and speed.
-    pub(super) fn aim(&self, leaders: &mut Leaders<L>, vxl: &mut L) {
+    /// The leaders' poses and speeds `vxl` as the first follower's sensors aim at each lane's
+    /// target: the lanes tracking another car than the leader take its pose and speed.
+    #[cold]
+    #[inline(never)]
+    pub(super) fn aim(&self, mut leaders: Leaders<L>, mut vxl: L) -> (Leaders<L>, L) {
         for (j, env) in self.envs.iter().enumerate().filter(|(_, e)| e.target > 0) {
             let car = &env.traffic[env.target - 1];
             let p = &mut leaders.pose;
-            for (v, x) in [(&mut p.x, car.st.x), (&mut p.y, car.st.y), (&mut p.psi, car.h.psi), (&mut p.sin, car.h.sin), (&mut p.cos, car.h.cos), (vxl, car.v)] {
+            for (v, x) in [(&mut p.x, car.st.x), (&mut p.y, car.st.y), (&mut p.psi, car.h.psi), (&mut p.sin, car.h.sin), (&mut p.cos, car.h.cos), (&mut vxl, car.v)] {
                 v.set_lane(j, x);
             }
         }
+        (leaders, vxl)
     }
 
     /// Every car ahead of lane `j`'s first follower (the leader, then the traffic): CG pose,
@@ -82,6 +87,8 @@ impl<L: Real> Sim<L> {
 
     /// Lane `j` selects its target at the end of a control period; on a switch, the first
     /// follower's sensors start a new track and its observers restart from its first reading.
+    #[cold]
+    #[inline(never)]
     pub(super) fn retarget(&mut self, j: usize) {
         if self.envs[j].traffic.is_empty() {
             return;
@@ -95,8 +102,7 @@ impl<L: Real> Sim<L> {
         env.switches += 1;
         env.switched_at = Some(env.step);
         let vxl = L::splat(if target == 0 { self.lane(j).kinematics().v } else { self.envs[j].traffic[target - 1].v });
-        let (mut leaders, mut vxl) = (self.leaders(), vxl);
-        self.aim(&mut leaders, &mut vxl);
+        let (leaders, vxl) = self.aim(self.leaders(), vxl);
         let truth = self.measurable(&leaders, 0, vxl).lane(j);
         let env = &mut self.envs[j];
         let first = env.sensors[0].restart_track(&truth);
