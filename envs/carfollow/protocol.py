@@ -32,6 +32,7 @@ __all__ = [
     "Grid",
     "collides_from",
     "collision_onset",
+    "describe",
     "markdown",
     "outcome",
     "plot",
@@ -61,8 +62,10 @@ class Grid:
     sweep: str
     tests: tuple[dict[str, float], ...]
 
-    def label(self, test: Mapping[str, float]) -> str:
-        return ", ".join(f"{k} {v:g}" for k, v in test.items())
+
+def describe(test: Mapping[str, float]) -> str:
+    """A test's parameters as the report names it (``"gap 12, decel 6"``)."""
+    return ", ".join(f"{k} {v:g}" for k, v in test.items())
 
 
 #: The protocols' grids.
@@ -173,8 +176,9 @@ def run(
     benchmark condition's sections, then ``sections`` over them); returns the report's data."""
     from tqdm import tqdm
 
-    from carfollow.evaluation import episodes
+    from carfollow.evaluation import agent_kwargs, episodes
     from carfollow.policies import make_policy
+    from carfollow.vector import CarFollowVectorEnv
 
     names = list(protocols or PROTOCOLS)
     for n in names:
@@ -197,9 +201,6 @@ def run(
             for test in grid.tests:
                 cell = merge_sections(world, {"protocol": test})
                 if policy is None:
-                    from carfollow.evaluation import agent_kwargs
-                    from carfollow.vector import CarFollowVectorEnv
-
                     probe = CarFollowVectorEnv(1, grid.scenario, **merge_sections(agent_kwargs(spec), cell))
                     policy = make_policy(spec, probe)
                 eps = episodes(spec, [grid.scenario] * len(seeds), list(seeds), cell, policy, series=SERIES)
@@ -310,12 +311,11 @@ def markdown(data: Mapping[str, Any]) -> str:
     for p, spec in data["protocols"].items():
         lines += ["", f"## {p}", "", f"| policy | test | {head} | ISO 15622 broken |"]
         lines.append("|---|---|" + "---|" * (len(_COLUMNS) + 1))
-        grid = Grid("", "", ())
         for label in data["policies"]:
             for test, row in zip(spec["tests"], data["results"][p][label], strict=True):
                 cells = [_fmt(row[c], None if c == "collision" else row.get(c + "_std")) for c in _COLUMNS]
                 broken = ", ".join(row["iso_violations"]) or "-"
-                lines.append(f"| {label} | {grid.label(test)} | " + " | ".join(cells) + f" | {broken} |")
+                lines.append(f"| {label} | {describe(test)} | " + " | ".join(cells) + f" | {broken} |")
     return "\n".join(lines) + "\n"
 
 
@@ -329,7 +329,6 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
 
     names = list(data["protocols"])
     fig, axes = plt.subplots(2, len(names), figsize=(3.6 * len(names), 5.4), squeeze=False)
-    grid = Grid("", "", ())
     for c, p in enumerate(names):
         tests = data["protocols"][p]["tests"]
         numeric = _by_speed(tests)
@@ -343,7 +342,7 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
         axes[1, c].set_xlabel(data["protocols"][p]["sweep"] if numeric else "test")
         if not numeric:
             for ax in axes[:, c]:
-                ax.set_xticks(x, [grid.label(t) for t in tests], rotation=70, fontsize=6)
+                ax.set_xticks(x, [describe(t) for t in tests], rotation=70, fontsize=6)
     axes[0, 0].set_ylabel("impact speed [km/h]")
     axes[1, 0].set_ylabel("min bumper gap [m]")
     axes[0, -1].legend(fontsize=7)

@@ -10,6 +10,7 @@ use crate::model::relative::{PairMotion, geometry_between, rates};
 use crate::model::vehicle::{Command, VehicleParams, VehicleState};
 use crate::sensing::observer::Estimates;
 use crate::sensing::v2v::V2vLink;
+use crate::sim::traffic::across_road;
 use crate::sim::{Env, FollowerState, Sim, SimParams, SimState, Truth};
 
 /// Lane `j` of a sim: one env's leader and followers.
@@ -111,11 +112,6 @@ impl<'a, L: Real> Lane<'a, L> {
         self.env().target
     }
 
-    /// How many times the target has switched this episode.
-    pub fn switches(&self) -> u32 {
-        self.env().switches
-    }
-
     /// Whether the target switched at the end of the last control period.
     pub fn switched(&self) -> bool {
         self.env().switched_at == Some(self.env().step)
@@ -156,7 +152,6 @@ impl<'a, L: Real> Lane<'a, L> {
             followers,
             traffic: env.traffic.iter().map(|c| c.st).collect(),
             target: env.target,
-            switches: env.switches,
             switched_at: env.switched_at,
             path_lane: env.path_lane,
         }
@@ -224,9 +219,8 @@ impl<'a, L: Real> Lane<'a, L> {
                 LeaderModel::Scripted(_) if n == 1 => {
                     let start = if env.target > 0 { env.scenario.traffic[env.target - 1].lateral } else { env.scenario.leader_lateral };
                     let (road, car) = (k.psi - k.psi_lane, start + l.lane_offset);
-                    let (sin, cos) = road.sin_cos();
                     let me = (f.x + p.lf * trig.1, f.y + p.lf * trig.0);
-                    (car - (me.0 - l.x) * sin + (me.1 - l.y) * cos, car, road)
+                    (across_road(car, (l.x, l.y), road, me), car, road)
                 }
                 // A string, along the road: each front axle's offset across the road from the car
                 // in front's (the leader's CG for the first) at the road's heading at their

@@ -188,10 +188,7 @@ pub struct SimState {
     /// Which car ahead the first follower tracks ([`Truth::target`]).
     #[serde(default)]
     pub target: usize,
-    /// How many times the target switched.
-    #[serde(default)]
-    pub switches: u32,
-    /// The physics step at which it last switched.
+    /// The physics step at which the target last switched.
     #[serde(default)]
     pub switched_at: Option<u64>,
     /// The centre across the road of the lane the follower started in, its path's
@@ -234,8 +231,7 @@ struct Env {
     traffic: Vec<Car>,
     /// Which car ahead the first follower tracks ([`Truth::target`]).
     target: usize,
-    /// How many times the target switched, and at which physics step it last did.
-    switches: u32,
+    /// The physics step at which the target last switched.
     switched_at: Option<u64>,
     /// The centre across the road of the follower's path's lane.
     path_lane: f64,
@@ -300,7 +296,6 @@ impl Sim {
             leader: scenario.leader_start,
             traffic: scenario.traffic.iter().map(|c| c.start).collect(),
             target: 0,
-            switches: 0,
             switched_at: None,
             path_lane: 0.0,
             scenario,
@@ -366,7 +361,6 @@ impl Sim {
             ideal,
             traffic,
             target: st.target,
-            switches: st.switches,
             switched_at: st.switched_at,
             path_lane: st.path_lane,
         };

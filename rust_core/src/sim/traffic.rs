@@ -17,6 +17,13 @@ pub(super) struct Car {
     pub(super) v: f64,
 }
 
+/// The position across the road of `point`, from a car at `car` whose centre is at `lateral`
+/// across the road where the road's heading is `road` (exact on straight roads).
+pub(super) fn across_road(lateral: f64, car: (f64, f64), road: f64, point: (f64, f64)) -> f64 {
+    let (sin, cos) = road.sin_cos();
+    lateral - (point.0 - car.0) * sin + (point.1 - car.1) * cos
+}
+
 impl<L: Real> Sim<L> {
     /// Advances the other cars ahead of the lanes in `active` from their times `t` by a physics
     /// step, lane by lane (they are a test scenario's few, [`crate::leader::scripted::LeaderPath::advance`]'s numbers).
@@ -71,8 +78,7 @@ impl<L: Real> Sim<L> {
         let env = &self.envs[j];
         let (front, _) = self.front(j);
         let (c, lateral, road) = self.cars_ahead(j)[env.target];
-        let (rs, rc) = road.sin_cos();
-        let me = lateral - (front.0 - c.x) * rs + (front.1 - c.y) * rc;
+        let me = across_road(lateral, (c.x, c.y), road, front);
         let (width, lanes) = env.p.lanes;
         (me / width).round().clamp(0.0, f64::from(lanes.max(1) - 1)) * width
     }
@@ -99,7 +105,6 @@ impl<L: Real> Sim<L> {
         }
         let env = &mut self.envs[j];
         env.target = target;
-        env.switches += 1;
         env.switched_at = Some(env.step);
         let vxl = L::splat(if target == 0 { self.lane(j).kinematics().v } else { self.envs[j].traffic[target - 1].v });
         let (leaders, vxl) = self.aim(self.leaders(), vxl);
