@@ -55,6 +55,26 @@ def test_simulate_every_policy(tmp_path: Path) -> None:
     assert main(["simulate", "--policy", "nonsense", "--out", str(tmp_path / "x.csv"), "--quiet"]) == 2
 
 
+def test_simulate_writes_the_rendered_episode_as_a_gif(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
+
+    gif, out = tmp_path / "ep.gif", tmp_path / "ep.csv"
+    args = ["simulate", "--env", "carfollow/LaneChange-v0", "--policy", "smc", "--out", str(out), "--quiet"]
+    assert main([*args, "--gif", str(gif), "--fps", "2"]) == 0
+    with Image.open(gif) as im:
+        # 20 s at 2 frames per simulated second, the reset's frame included, played in real time.
+        assert im.n_frames == 41 and im.size == (720, 256)
+        assert im.info["duration"] == 500 and im.info["loop"] == 0
+    # The episode is the one without rendering, bit for bit.
+    plain = tmp_path / "plain.csv"
+    assert main(["simulate", "--env", "carfollow/LaneChange-v0", "--policy", "smc", "--out", str(plain), "--quiet"]) == 0
+    assert plain.read_text() == out.read_text()
+    capsys.readouterr()
+    for fps in ("0", "nan", "1000"):
+        assert main([*args, "--gif", str(gif), "--fps", fps]) == 2
+        assert "--fps" in capsys.readouterr().err
+
+
 def test_help_explains_both_commands() -> None:
     out = subprocess.run([*PY, "-m", "carfollow.cli", "--help"], capture_output=True, text=True, check=True)
     assert "reproduce" in out.stdout and "simulate" in out.stdout

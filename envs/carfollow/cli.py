@@ -7,7 +7,9 @@ carfollow reproduce --out DIR
     fails.
 
 carfollow simulate --env ID --policy smc|idm|pd|random|PATH.zip|PATH.rllib --seed N --out FILE
-    Runs one episode of a policy and writes its time series as CSV.
+                   [--gif FILE.gif [--fps N]]
+    Runs one episode of a policy and writes its time series as CSV; --gif also writes the
+    rendered episode (render_mode="rgb_array"), N frames per simulated second, played in real time.
 
 carfollow benchmark --policies smc idm pd random PATH.zip PATH.rllib 'LABEL=GLOB' ... [--episodes N]
                     [--conditions NAME ...] [--ray ADDRESS] --out DIR
@@ -119,15 +121,35 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    env = carfollow.make(args.env, **model_env_kwargs(args.policy))
+    if args.fps <= 0 or not np.isfinite(args.fps):
+        raise carfollow.ConfigError(f"--fps = {args.fps}; allowed: (0, the control rate]")
+    render = {"render_mode": "rgb_array"} if args.gif else {}
+    env = carfollow.make(args.env, **render, **model_env_kwargs(args.policy))
     policy = make_policy(args.policy, env, seed=args.seed)
-    ep = run_episode(env, policy, seed=args.seed, progress=None if args.quiet else args.env)
+    frames: list[np.ndarray] = []
+    on_step = None
+    if args.gif:
+        from carfollow.render import write_gif
+
+        control_hz = float(carfollow.validate_config(getattr(env.unwrapped, "config", None))["timing"]["control_hz"])
+        if args.fps > control_hz:
+            raise carfollow.ConfigError(f"--fps = {args.fps}; allowed: (0, {control_hz:g}] (the control rate)")
+        every = max(1, round(control_hz / args.fps))
+
+        def on_step(k: int) -> None:
+            if k % every == 0:
+                frames.append(np.asarray(env.render()))
+
+    ep = run_episode(env, policy, seed=args.seed, progress=None if args.quiet else args.env, on_step=on_step)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     ep.write_csv(args.out)
+    if args.gif:
+        write_gif(frames, args.gif, fps=control_hz / every)
     steps = ep.steps
     print(
         f"{args.env} seed {args.seed} policy {args.policy}: return {ep.episode_return:.3f} over {steps} steps, "
         f"ended by {ep.termination_reason or 'the scenario end'}; wrote {args.out}"
+        + (f" and {args.gif} ({len(frames)} frames)" if args.gif else "")
     )
     return 0
 
@@ -258,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     s.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
     s.add_argument("--out", type=Path, required=True, help="CSV file to write")
+    s.add_argument("--gif", type=Path, help="also write the episode as an animated GIF (render_mode='rgb_array')")
+    s.add_argument("--fps", type=float, default=5.0, help="frames per second of simulated time in the GIF (default 5)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(run=_cmd_simulate)
     b = sub.add_parser("benchmark", help="rank policies across the robustness conditions: leaderboard and heat maps")

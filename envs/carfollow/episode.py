@@ -8,7 +8,7 @@ analysis and the recorded-driver baseline (from the core's record, :meth:`Episod
 from __future__ import annotations
 
 import csv
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -112,8 +112,15 @@ class Episode:
                 w.writerow([*rows[k], rewards[k], *actions[k], *trace])
 
 
-def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int, progress: str | None = None) -> Episode:
-    """Runs ``policy`` on ``env`` from ``reset(seed=seed)`` to the end of the episode."""
+def run_episode(
+    env: gym.Env[Any, Any],
+    policy: Any,
+    seed: int,
+    progress: str | None = None,
+    on_step: Callable[[int], None] | None = None,
+) -> Episode:
+    """Runs ``policy`` on ``env`` from ``reset(seed=seed)`` to the end of the episode;
+    ``on_step(k)`` is called after the reset (``k = 0``) and after every step ``k``."""
 
     def row(info: Mapping[str, Any]) -> list[float]:
         return [float(info[k]) for k in _core.INFO_FIELDS]
@@ -122,6 +129,8 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int, progress: str | 
     if hasattr(policy, "reset"):
         policy.reset()
     rows, rewards, actions, traces = [row(info)], [], [], []
+    if on_step is not None:
+        on_step(0)
     total = env.spec.max_episode_steps if env.spec is not None else None
     traced = isinstance(policy, SlidingModePolicy)
     with tqdm(total=total, desc=progress, unit="step", disable=progress is None, leave=False) as bar:
@@ -134,6 +143,8 @@ def run_episode(env: gym.Env[Any, Any], policy: Any, seed: int, progress: str | 
             actions.append([float(a) for a in np.asarray(action).reshape(2)])
             rewards.append(float(reward))
             bar.update()
+            if on_step is not None:
+                on_step(len(rewards))
             if terminated or truncated:
                 break
     if traced:  # the controller's signals at the final state, for plots

@@ -6,13 +6,14 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from carfollow import _core
 
-__all__ = ["ROAD_AHEAD", "ROAD_BEHIND", "Renderer"]
+__all__ = ["ROAD_AHEAD", "ROAD_BEHIND", "Renderer", "write_gif"]
 
 # The car's width [m] and its overhangs beyond the axles are the core's.
 _WIDTH = _core.WIDTH
@@ -167,3 +168,14 @@ class Renderer:
             import matplotlib.pyplot as plt
 
             plt.close(self._fig)
+
+
+def write_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """Writes ``rgb_array`` frames as an animated GIF that plays at ``fps`` (looping)."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("write_gif: no frames")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0, optimize=True)
