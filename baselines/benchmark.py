@@ -1,9 +1,9 @@
 """Throughput of carfollow against highway-env, measured in one run on the same machine.
 
-    python baselines/benchmark.py [--seconds 3] [--json results/benchmark.json] [--update-readme]
-    python baselines/benchmark.py --sampling [--seconds 3] [--update-readme]
-    python baselines/benchmark.py --controllers [--seconds 3] [--update-readme]
-    python baselines/benchmark.py --training [--seconds 60] [--update-readme]
+    python baselines/benchmark.py [--seconds 3] [--json results/benchmark.json] [--update-docs]
+    python baselines/benchmark.py --sampling [--seconds 3] [--update-docs]
+    python baselines/benchmark.py --controllers [--seconds 3] [--update-docs]
+    python baselines/benchmark.py --training [--seconds 60] [--update-docs]
 
 Cases: one env through ``gym.make``; Gymnasium's ``SyncVectorEnv`` over 16 envs; the native
 vector env (Rust batch, GIL released) at 1, 64 and 1024 envs; highway-env's
@@ -49,7 +49,8 @@ import numpy as np
 
 import carfollow  # noqa: F401  (registers the ids)
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+#: The pages whose tables the measurements replace (each table lives on one page).
+DOCS = Path(__file__).resolve().parent.parent / "docs"
 MARK_BEGIN, MARK_END = "<!-- benchmark:begin -->", "<!-- benchmark:end -->"
 SAMPLING_BEGIN, SAMPLING_END = "<!-- sampling:begin -->", "<!-- sampling:end -->"
 CONTROLLERS_BEGIN, CONTROLLERS_END = "<!-- controllers:begin -->", "<!-- controllers:end -->"
@@ -235,7 +236,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=3.0, help="measuring time per case (default 3)")
     p.add_argument("--json", type=Path, help="also write the numbers to this JSON file")
-    p.add_argument("--update-readme", action="store_true", help="replace the README's benchmark table")
+    p.add_argument("--update-docs", action="store_true", help="replace the table on the docs page that holds it")
     p.add_argument("--sampling", action="store_true", help="samplers with the policy in the loop: SB3 and RLlib")
     p.add_argument("--controllers", action="store_true", help="the built-in controllers' time per control step")
     p.add_argument("--training", action="store_true", help="PPO training end to end: the defaults and the fast preset")
@@ -264,14 +265,14 @@ def main() -> None:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": machine, "env_steps_per_s": results}, indent=2))
-    if args.update_readme:
-        text = README.read_text()
+    if args.update_docs:
+        pages = [page for page in sorted(DOCS.glob("*.md")) if begin in page.read_text()]
+        if len(pages) != 1:
+            raise SystemExit(f"expected one page of {DOCS} with a {begin} ... {end} block, found {len(pages)}")
+        text = pages[0].read_text()
         block = f"{begin}\n{md}\n{end}"
-        new, count = re.subn(re.escape(begin) + ".*?" + re.escape(end), block, text, flags=re.S)
-        if count != 1:
-            raise SystemExit(f"README.md has no {begin} ... {end} block")
-        README.write_text(new)
-        print("README.md updated")
+        pages[0].write_text(re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S))
+        print(f"{pages[0].name} updated")
 
 
 if __name__ == "__main__":

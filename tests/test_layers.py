@@ -1,4 +1,4 @@
-"""The architecture as the README's layout draws it: the core's layers use only the layers below
+"""The architecture as the docs' architecture page draws it: the core's layers use only the layers below
 them, the Python package has no module-level import circle, no source file outgrows 800 lines,
 and the scripts in baselines/ import the package, never each other."""
 

@@ -1,5 +1,5 @@
 """The policies shipped in the package: loadable by name wherever a policy spec is taken, small,
-with the command that trained them, and the README's table of them reproduced exactly from the
+with the command that trained them, and the docs' table of them reproduced exactly from the
 files (deterministic inference on the benchmark's episodes)."""
 
 from __future__ import annotations
@@ -65,8 +65,12 @@ def test_the_simulate_command_takes_a_pretrained_spec(tmp_path: Path) -> None:
     assert out.read_text().count("\n") > 100
 
 
-def readme_rows() -> dict[str, list[str]]:
-    text = (ROOT / "README.md").read_text()
+#: The docs page that shows them.
+PAGE = ROOT / "docs" / "learned.md"
+
+
+def docs_rows() -> dict[str, list[str]]:
+    text = PAGE.read_text()
     block = text[text.index(BEGIN) + len(BEGIN) : text.index(END)]
     rows = {}
     for line in block.splitlines():
@@ -76,8 +80,8 @@ def readme_rows() -> dict[str, list[str]]:
     return rows
 
 
-def test_the_readme_table_of_pretrained_policies_is_reproduced_from_the_files() -> None:
-    # The README's command, run in-process: every score and failure count, exactly.
+def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() -> None:
+    # The documented command, run in-process: every score and failure count, exactly.
     specs = [f"pretrained:{n}" for n in NAMES]
     data = benchmark.run(benchmark.parse_policies(specs), n_episodes=20, progress=False)
     md = benchmark.markdown(data)
@@ -86,10 +90,10 @@ def test_the_readme_table_of_pretrained_policies_is_reproduced_from_the_files() 
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if cells and cells[0] in specs:
             got.setdefault(cells[0], []).append(" | ".join(cells[1:]))
-    want = readme_rows()
+    want = docs_rows()
     assert set(want) == set(specs)
     for spec in specs:
-        # The score row and the failures row, as the README shows them.
+        # The score row and the failures row, as the page shows them.
         assert got[spec][:2] == want[spec], spec
     command = "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr --episodes 20"
-    assert re.search(re.escape(command), (ROOT / "README.md").read_text())
+    assert re.search(re.escape(command), PAGE.read_text())

@@ -29,6 +29,9 @@ def test_py_typed_ships() -> None:
 def test_python_sources_are_lint_clean() -> None:
     for cmd in (["check"], ["format", "--check"]):
         out = subprocess.run(
-            [sys.executable, "-m", "ruff", *cmd, "envs", "tests", "baselines"], cwd=ROOT, capture_output=True, text=True
+            [sys.executable, "-m", "ruff", *cmd, "envs", "tests", "baselines", "docs"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
         )
         assert out.returncode == 0, out.stdout + out.stderr

@@ -1,8 +1,9 @@
 """carfollow: Gymnasium car-following environments on a Rust core.
 
-Importing the package registers ``carfollow/LaneChange-v0``, ``carfollow/StopAndGo-v0`` and
-``carfollow/Random-v0``, ``carfollow/Trajectory-v0``, ``carfollow/Traffic-v0`` and
-``carfollow/Platoon-v0``.
+Importing the package registers every id of ``carfollow.ENV_IDS`` with Gymnasium: the
+paper's ``carfollow/LaneChange-v0`` and ``carfollow/StopAndGo-v0``, ``carfollow/Random-v0``,
+recorded leaders (``Trajectory-v0``, ``Traffic-v0``), the mixed-autonomy ``Platoon-v0`` and the
+test protocols (``CCRs-v0``, ``CCRm-v0``, ``CCRb-v0``, ``CutIn-v0``, ``CutOut-v0``).
 """
 
 from carfollow import wrappers

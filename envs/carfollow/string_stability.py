@@ -233,7 +233,7 @@ def metrics_markdown(m: dict[str, Any]) -> str:
 
 
 def plot(run: Run, m: dict[str, Any], path: Path) -> None:
-    """Speeds, spacing errors, a time-space diagram and the sweep's |Gamma(f)|."""
+    """Speeds, spacing errors, a time-space diagram and the sweep's ``|Gamma(f)|``."""
     import matplotlib
 
     matplotlib.use("Agg")

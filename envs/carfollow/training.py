@@ -112,7 +112,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 #: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
 #: the larger step). About 48 k env-steps/s end to end here, 6x the defaults (``baselines/
 #: benchmark.py --training``); it learns the first 95 % of the defaults' score sooner, but levels
-#: off below it (README, Learned controllers).
+#: off below it (docs: learned controllers).
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
         "fast": {

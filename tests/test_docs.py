@@ -1,0 +1,191 @@
+"""The docs as a user meets them: the README (the front page) and every page of the site, in the
+site's reading order. Their Python examples run as written, every shell command they document
+runs as written, in order, in a scratch copy of the project (later commands read what earlier
+ones wrote, as a user's would), and the site builds with warnings as errors (broken links and
+references, bad markup) from the package's own definitions. Only budgets shrink (steps,
+episodes, seconds, seeds), by the substitutions below; no flag is added that a user would not
+type."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_trajectories import highd_recording
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+
+
+def pages() -> list[Path]:
+    """The README, then the site's hand-written pages in the order of its table of contents."""
+    index = (DOCS / "index.md").read_text()
+    names = []
+    for tree in re.findall(r"```\{toctree\}\n(.*?)```", index, flags=re.S):
+        names += [n.strip() for n in tree.splitlines() if n.strip() and not n.startswith(":")]
+    files = [DOCS / f"{n}.md" for n in names if not n.startswith("generated/")]
+    return [ROOT / "README.md", DOCS / "index.md", *files]
+
+
+PAGES = pages()
+BLOCKS = [
+    (page, i, code)
+    for page in PAGES
+    for i, code in enumerate(re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S))
+]
+
+
+def test_every_page_is_in_the_table_of_contents_and_has_examples() -> None:
+    written = {p for p in DOCS.glob("*.md")}
+    assert written == set(PAGES[1:]), sorted(str(p.name) for p in written ^ set(PAGES[1:]))
+    assert len(BLOCKS) >= 8
+
+
+@pytest.mark.parametrize(("page", "i", "code"), BLOCKS, ids=[f"{p.name}-{i}" for p, i, _ in BLOCKS])
+def test_docs_example_runs(page: Path, i: int, code: str) -> None:
+    namespace: dict[str, object] = {}
+    exec(compile("import gymnasium as gym\nimport carfollow\n" + code, f"{page.name} block {i}", "exec"), namespace)
+
+
+# -- shell commands --------------------------------------------------------------------------
+
+#: Budget substitutions (flag -> value): the same code paths at a fraction of the cost.
+BUDGETS = {
+    "--timesteps": "3000",
+    "--eval-every": "1500",
+    "--checkpoint-every": "1500",
+    "--episodes": "2",
+    "--duration": "150",
+    "--seconds": "0.2",
+    "--steps": "20000",
+    "--followers": "3",
+    "--reports": "2",
+}
+#: Loops over training seeds run two of them (the benchmark aggregates over seeds).
+SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
+#: The documented build of the site.
+SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
+#: Commands that set up or are the test run itself, run by .ci/run before this test.
+SETUP = ("pip install", "bash .ci/run", "cargo test --workspace --release && python3 -m pytest")
+
+
+def commands() -> list[str]:
+    """Every command of the pages' ```bash blocks, in reading order, continuation lines joined."""
+    out = []
+    text = "\n".join(page.read_text() for page in PAGES)
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        for cmd in block.replace("\\\n", " ").splitlines():
+            cmd = " ".join(cmd.split())
+            if cmd and not cmd.startswith("#"):
+                out.append(cmd)
+    return out
+
+
+def shrink(cmd: str) -> str:
+    for flag, value in BUDGETS.items():
+        cmd = re.sub(rf"{flag} \S+", f"{flag} {value}", cmd)
+    cmd = cmd.replace(*SEEDS)
+    # criterion's own check mode: every benchmark compiled and run once, without the minutes of
+    # measurement.
+    if cmd.startswith("cargo bench"):
+        cmd += " -- --test" if " -- " not in cmd else " --test"
+    return cmd
+
+
+def test_the_docs_document_their_commands_in_bash_blocks() -> None:
+    cmds = commands()
+    assert any(c.startswith("carfollow benchmark") for c in cmds)
+    assert any(c.startswith("carfollow platoon") for c in cmds)
+    assert any(c.startswith("carfollow traffic") for c in cmds)
+    assert any("train.py" in c for c in cmds)
+    assert any("train_rllib.py" in c and "--multi-agent" in c for c in cmds)
+    assert any(c.startswith("python baselines/sweep.py") for c in cmds)
+    assert any("ray job submit" in c for c in cmds) and any(c.startswith("ray start --head") for c in cmds)
+    # The two commands of the quick start.
+    assert "pip install . && carfollow reproduce --out results" in cmds
+    assert "cargo test --workspace --release && python3 -m pytest" in cmds
+    # The site's build, and the front page's picture.
+    assert f'pip install ".[docs]" && {SPHINX}' in cmds
+    assert any(c.startswith("carfollow simulate") and "--gif docs/cut_in.gif" in c for c in cmds)
+
+
+def test_every_documented_command_runs_as_documented(tmp_path: Path) -> None:
+    work = tmp_path / "project"
+    work.mkdir()
+    # What the commands read from the project: the scripts, the README and the docs' sources
+    # (which `baselines/benchmark.py --update-docs` rewrites and the docs build reads: the
+    # copy's, not ours).
+    shutil.copytree(ROOT / "baselines", work / "baselines")
+    shutil.copy(ROOT / "README.md", work / "README.md")
+    shutil.copy(ROOT / "CHANGELOG.md", work / "CHANGELOG.md")
+    shutil.copytree(DOCS, work / "docs", ignore=shutil.ignore_patterns("generated", "_build", "__pycache__"))
+    # A clone's .gitignore (what `ray job submit --working-dir .` leaves out of the upload).
+    shutil.copy(ROOT / ".gitignore", work / ".gitignore")
+    # The cargo commands build the project's own crate (into its target directory, which the
+    # test run has already built), and write their outputs into the scratch copy.
+    for name in ("Cargo.toml", "Cargo.lock", "rust_core"):
+        (work / name).symlink_to(ROOT / name)
+    # A small recording in highD's layout for the README's import command (the dataset itself is
+    # licensed, not shipped).
+    (work / "data").mkdir()
+    highd_recording(work / "data")
+    target = os.environ.get("CARGO_TARGET_DIR", str(ROOT / "target"))
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "CARGO_TARGET_DIR": target}
+    bin_dir = str(Path(sys.executable).parent)
+    env["PATH"] = bin_dir + os.pathsep + env.get("PATH", "")
+    ran = []
+    try:
+        for cmd in commands():
+            if any(cmd.startswith(s) for s in SETUP):
+                # Only the part after the install runs here (the install is .ci/run's).
+                if cmd.startswith("pip install") and "&&" in cmd:
+                    cmd = cmd.split("&&", 1)[1].strip()
+                else:
+                    continue
+            run = shrink(cmd)
+            r = subprocess.run(["bash", "-c", run], cwd=work, env=env, capture_output=True, text=True, timeout=1800)
+            assert r.returncode == 0, (
+                f"documented command failed: {cmd}\n(ran: {run})\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+            )
+            ran.append(cmd)
+    finally:
+        if any(c.startswith("ray start") for c in commands()):
+            # The README's cluster stops itself with its last command; also when one before fails.
+            subprocess.run(["ray", "stop", "--force"], env=env, capture_output=True, check=False)
+    assert len(ran) >= 10, ran
+
+
+# -- the site --------------------------------------------------------------------------------
+
+
+def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
+    # The documented build, into a scratch directory (the generated pages go to docs/generated,
+    # which git ignores).
+    out = tmp_path / "html"
+    r = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-E", "-q", "-b", "html", "docs", str(out)],
+        cwd=ROOT, capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
+    import carfollow
+
+    for env_id in carfollow.ENV_IDS:
+        page = out / "generated" / "envs" / f"{env_id.split('/')[1].lower()}.html"
+        html = page.read_text()
+        # Gymnasium's template, every section, and the rendered episode.
+        for section in ("Description", "Action Space", "Observation Space", "Rewards", "Starting State",
+                        "Episode End", "Arguments", "Version History"):  # fmt: skip
+            assert f">{section}<" in html, (env_id, section)
+        assert ".gif" in html, env_id
+    # The generated pages' examples run too.
+    for page in sorted((DOCS / "generated").rglob("*.md")):
+        for i, code in enumerate(re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)):
+            exec(compile("import gymnasium as gym\nimport carfollow\n" + code, f"{page.name} block {i}", "exec"), {})
+    reference = (out / "generated" / "configuration.html").read_text()
+    assert "vehicle.mass" in reference and "[50, 100000]" in reference
+    assert (out / "api.html").read_text().count('class="sig-name descname"') > 50
