@@ -40,5 +40,3 @@ autodoc_typehints = "description"
 # Gymnasium's own docstrings (reset, step, ...) are written for its docs, not these.
 autodoc_inherit_docstrings = False
 autodoc_default_options = {"members": True, "show-inheritance": True}
-# Warnings are errors in the build the tests run; these are not about the docs' content.
-suppress_warnings = ["myst.xref_ambiguous"]

@@ -67,7 +67,9 @@ def test_simulate_writes_the_rendered_episode_as_a_gif(tmp_path: Path, capsys: p
         assert im.info["duration"] == 500 and im.info["loop"] == 0
     # The episode is the one without rendering, bit for bit.
     plain = tmp_path / "plain.csv"
-    assert main(["simulate", "--env", "carfollow/LaneChange-v0", "--policy", "smc", "--out", str(plain), "--quiet"]) == 0
+    assert (
+        main(["simulate", "--env", "carfollow/LaneChange-v0", "--policy", "smc", "--out", str(plain), "--quiet"]) == 0
+    )
     assert plain.read_text() == out.read_text()
     capsys.readouterr()
     for fps in ("0", "nan", "1000"):

@@ -40,7 +40,10 @@ def test_every_field_of_the_default_configuration_is_documented_with_a_range() -
     for f in ROWS.values():
         assert f.doc and f.allowed, f.path
     assert ROWS["vehicle.mass"].allowed == "[50, 100000]"
-    assert config_reference.unit(ROWS["vehicle.mass"].doc) == "kg"
+    assert ROWS["vehicle.mass"].unit == "kg"
+    # A channel's fields are in the channel's unit.
+    assert ROWS["observer.dxr.gain"].unit == "m/s^2" and ROWS["observer.psi_r.initial_error"].unit == "rad"
+    assert ROWS["sensors.lidar.noise_std"].unit == "m" and ROWS["sensors.stereo.noise_std"].unit == "rad"
     assert ROWS["road.surface"].allowed == "`dry`, `wet`, `snow`, `ice`"
     # A range that depends on the scenario is given per scenario.
     assert "ccrs: [10, 80]" in ROWS["protocol.speed"].allowed

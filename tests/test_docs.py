@@ -46,6 +46,16 @@ def test_every_page_is_in_the_table_of_contents_and_has_examples() -> None:
     assert len(BLOCKS) >= 8
 
 
+def test_the_front_page_links_resolve() -> None:
+    # The site checks its own links when it builds; the README is read on its own (a forge, a
+    # package index), so its links and pictures must name files of the project.
+    text = (ROOT / "README.md").read_text()
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    assert len(targets) >= 15
+    for target in targets:
+        assert (ROOT / target).is_file(), target
+
+
 @pytest.mark.parametrize(("page", "i", "code"), BLOCKS, ids=[f"{p.name}-{i}" for p, i, _ in BLOCKS])
 def test_docs_example_runs(page: Path, i: int, code: str) -> None:
     namespace: dict[str, object] = {}

@@ -39,6 +39,8 @@ class Field:
     path: str
     rust_type: str
     doc: str
+    #: The unit of its value (a channel's field in the channel's unit).
+    unit: str
     default: Any
     #: What the validation allows, per scenario whose validation reads the field.
     allowed_in: dict[str, str]
@@ -65,8 +67,9 @@ _VARIANT = re.compile(r"((?:[ \t]*///[^\n]*\n)+)(?:[ \t]*#\[[^\n]*\]\n)*[ \t]*(\
 
 def _doc(lines: str) -> str:
     text = " ".join(line.strip().removeprefix("///").strip() for line in lines.strip().splitlines())
-    # Rust intra-doc links read as plain names here.
-    return re.sub(r"\[`([^`]+)`\](?:\([^)]*\))?", r"`\1`", text)
+    # Rust intra-doc links read as plain names here; a module path as its last name.
+    text = re.sub(r"\[`([^`]+)`\](?:\([^)]*\))?", r"`\1`", text)
+    return re.sub(r"`crate::(?:\w+::)*(\w+)`", r"`\1`", text)
 
 
 def _snake(name: str) -> str:
@@ -162,14 +165,16 @@ def fields() -> dict[str, list[Field]]:
     top = structs["Config"]
     out: dict[str, list[Field]] = {}
 
-    def walk(section: str, struct: str, values: dict[str, Any], path: tuple[str, ...], base: dict[str, Any]) -> None:
+    def walk(
+        section: str, struct: str, values: dict[str, Any], path: tuple[str, ...], base: dict[str, Any], of: str = ""
+    ) -> None:
         for name, (rust_type, doc) in structs[struct].items():
             if name not in values:
                 raise RuntimeError(f"{struct}.{name} is in the Rust source but not in the default configuration")
             value = values[name]
             inner = _inner(rust_type)
             if inner in structs and isinstance(value, dict):
-                walk(section, inner, value, (*path, name), base)
+                walk(section, inner, value, (*path, name), base, unit(doc))
                 continue
             scenarios = [DEFAULT_SCENARIO, *SCENARIOS_OF.get(section, [])]
             full = ".".join((*path, name))
@@ -181,7 +186,12 @@ def fields() -> dict[str, list[Field]]:
                 rng = allowed(base, (*path, name), _probes(rust_type, enums), scenarios)
             if not rng:
                 raise RuntimeError(f"{full}: the validation states no range for an invalid value")
-            out.setdefault(section, []).append(Field(full, rust_type, doc, value, rng))
+            own = unit(doc)
+            if "unit" in own:
+                own = own.replace("unit", of)
+            elif not own and "signal's unit" in doc:
+                own = of
+            out.setdefault(section, []).append(Field(full, rust_type, doc, own, value, rng))
 
     for section, (rust_type, _doc_text) in top.items():
         inner = _inner(rust_type)
@@ -197,7 +207,7 @@ def fields() -> dict[str, list[Field]]:
 
 
 def unit(doc: str) -> str:
-    m = re.search(r"\[([^\]\[]*(?:m|s|Hz|kg|rad|N|%|g)[^\]\[]*)\]", doc)
+    m = re.search(r"\[([^\]\[]*(?:m|s|Hz|kg|rad|N|%|g|unit)[^\]\[]*)\]", doc)
     return m.group(1) if m else ""
 
 
@@ -265,7 +275,7 @@ def markdown() -> str:
                 desc += " " + "; ".join(f"`{v}`: {d}" for v, d in choices.items() if d)
             lines.append(
                 f"| `{f.path}` | `{_fmt(f.default)}` | {_cell(f.allowed) or '(see description)'} | "
-                f"{_cell(unit(f.doc))} | {_cell(desc)} |"
+                f"{_cell(f.unit)} | {_cell(desc)} |"
             )
         lines.append("")
     return "\n".join(lines)
