@@ -73,3 +73,67 @@ def test_bad_input_is_refused() -> None:
     env.reset(seed=0)
     with pytest.raises(carfollow.ActionError, match=r"actions\[0, 0\]"):
         env.step(np.array([np.nan, 0.0], np.float32))
+
+
+# -- the filter inside the step (the `safety` section) ---------------------------------------
+
+
+def test_the_filter_in_the_step_keeps_full_drive_from_colliding() -> None:
+    # The same barrier as the wrapper, run in Rust inside the step on the follower's own sensors.
+    for env_id, seed in EPISODES:
+        env = gym.make(env_id, safety={})
+        reason, infos = _full_drive(env, seed)
+        assert reason is None, (env_id, seed, reason)
+        active = [i for i in infos if i["filter_active"]]
+        assert active and min(i["gap"] for i in infos) > 0.5
+        # It only ever lowers the torque, and says by how much.
+        assert all(i["filter_correction"] < 0.0 for i in active)
+        assert all(i["filter_correction"] == 0.0 for i in infos if not i["filter_active"])
+
+
+def test_the_agent_observes_the_filtered_action_and_the_default_has_no_filter() -> None:
+    env = gym.make("carfollow/StopAndGo-v0", safety={"min_gap": 30.0})
+    obs, _ = env.reset(seed=0)
+    names = [f[0] for f in env.unwrapped.features]
+    for _ in range(200):
+        obs, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        # The previous action the observation holds is what the car was sent.
+        assert obs[names.index("last_torque")] == pytest.approx(1.0 + info["filter_correction"], abs=1e-6)
+    assert info["filter_active"] == 1.0
+    plain = gym.make("carfollow/StopAndGo-v0")
+    plain.reset(seed=0)
+    for _ in range(200):
+        _, _, _, _, info = plain.step(np.array([1.0, 0.0], np.float32))
+        assert info["filter_active"] == 0.0 and info["filter_correction"] == 0.0
+
+
+def test_the_filter_in_the_step_runs_in_the_vector_env_and_platoons() -> None:
+    # The held-out Random-v0 seeds in one native batch: full drive never collides behind it.
+    seeds = list(range(10000, 10020))
+    vec = carfollow.CarFollowVectorEnv(len(seeds), scenario="random", safety={})
+    steer = carfollow.SlidingModePolicy(vec)
+    obs, _ = vec.reset(seed=seeds)
+    ended = np.zeros(len(seeds), bool)
+    reasons: list[Any] = [None] * len(seeds)
+    while not ended.all():
+        actions = np.column_stack([np.ones(len(seeds)), steer.predict(obs)[0][:, 1]]).astype(np.float32)
+        obs, _, terminated, truncated, info = vec.step(actions)
+        for k in np.flatnonzero((terminated | truncated) & ~ended):
+            reasons[k] = info["termination_reason"][k]
+        ended |= terminated | truncated
+    assert "collision" not in reasons, reasons
+    # In a platoon it filters the agent's follower only.
+    env = gym.make("carfollow/Platoon-v0", safety={"min_gap": 40.0})
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
+    assert info["filter_active"] == 1.0
+
+
+def test_bad_safety_sections_are_refused() -> None:
+    with pytest.raises(carfollow.ConfigError, match=r"safety\.gamma = 0 is out of range; allowed: \(0, 100\]"):
+        gym.make("carfollow/Random-v0", safety={"gamma": 0.0})
+    with pytest.raises(carfollow.ConfigError, match="gama"):
+        gym.make("carfollow/Random-v0", safety={"gama": 1.0})
+    with pytest.raises(carfollow.ConfigError, match=r"platoon\.agent_index.*safety filter"):
+        gym.make("carfollow/Random-v0", safety={}, platoon={"followers": 3, "agent_index": 0})

@@ -30,7 +30,7 @@ SRC = ROOT / "rust_core" / "src"
 #: Scenarios whose validation reads a section beyond the default one's (probed in turn).
 SCENARIOS_OF = {"protocol": ["ccrs", "ccrm", "ccrb", "cut_in", "cut_out"]}
 #: Sections whose value is absent by default, probed with a value of their own.
-OPTIONAL_SECTIONS = {"residual": {"base": "smc"}}
+OPTIONAL_SECTIONS: dict[str, dict[str, Any]] = {"residual": {"base": "smc"}, "safety": {}}
 DEFAULT_SCENARIO = _core.default_config()["scenario"]
 
 

@@ -1,7 +1,8 @@
 //! Control-step throughput at the default rates (control 100 Hz, physics 1 kHz: 10 RK4
 //! substeps, sensors and observers per control step): one pair, and batches of 64 and 1024;
 //! and one pair and a batch of 1024 under each robustness option, whose cost the default path
-//! must not pay, and under a residual on the reference controller (which runs inside the step); and
+//! must not pay, under a residual on the reference controller and behind the safety filter (both
+//! run inside the step); and
 //! platoons of 8 followers, alone and 128 of them (1024 vehicles, as the pair batch of 1024),
 //! counted in vehicle-steps.
 //!
@@ -10,6 +11,7 @@
 use std::hint::black_box;
 
 use carfollow_core::batch::{Batch, BatchBuffers};
+use carfollow_core::control::safety::SafetyParams;
 use carfollow_core::leader::ScenarioName;
 use carfollow_core::model::actuator::ActuatorParams;
 use carfollow_core::sensing::sensors::Channel;
@@ -61,6 +63,8 @@ fn variants() -> Vec<(&'static str, Config)> {
         // A test protocol with a second car ahead: the cut-in car advanced lane by lane, the
         // target selected every control step and switched once per episode.
         ("task_step_cut_in", Config { scenario: ScenarioName::CutIn, ..Default::default() }),
+        // The safety filter on the agent's command inside the step.
+        ("task_step_safety", Config { safety: Some(SafetyParams::default()), ..cfg() }),
     ]
 }
 

@@ -6,6 +6,7 @@ use carfollow_core::leader::ScenarioName;
 use carfollow_core::task::action::{ActionMode, ResidualBase, ResidualParams, command_to_action};
 use carfollow_core::task::info::{INFO_FIELDS, INFO_LEN};
 use carfollow_core::task::observation::{OBS_CAP, OBS_MAX};
+use carfollow_core::task::termination::TerminationReason;
 use carfollow_core::{Config, Task};
 
 fn info(task: &Task, name: &str) -> f64 {
@@ -157,4 +158,53 @@ fn residual_state_survives_snapshots() {
     // A residual's state does not restore into an env without one.
     let mut plain = Task::new(&Config { scenario: ScenarioName::Random, ..Default::default() }, 0).unwrap();
     assert!(plain.set_state(a.state()).is_err());
+}
+
+#[test]
+fn the_safety_filter_in_the_step_is_the_filter_applied_by_hand() {
+    // Full drive behind the in-step filter drives exactly as full drive filtered by hand on the
+    // same sensors: the car gets the filtered command, the agent observes it as its last action,
+    // and info reports what the filter did; it never lowers the steering.
+    use carfollow_core::control::safety::{SafetyFilter, SafetyParams};
+    use carfollow_core::task::action::action_to_command;
+    let plain = Config { scenario: ScenarioName::StopAndGo, ..Default::default() };
+    let params = SafetyParams { lag: 0.1, ..Default::default() };
+    let safe = Config { safety: Some(params), ..plain.clone() };
+    let filter = SafetyFilter::new(params, &plain.controller_vehicle()).unwrap();
+    let (mut by_hand, mut inside) = (Task::new(&plain, 3).unwrap(), Task::new(&safe, 3).unwrap());
+    let full = [1.0, 0.0];
+    let mut acted = 0;
+    for k in 0..8000 {
+        let f = filter.filter(&by_hand.input().meas, action_to_command(full, &plain.vehicle));
+        let a = if f.active { command_to_action(f.command, &plain.vehicle) } else { full };
+        let o1 = by_hand.step(a).unwrap();
+        let o2 = inside.step(full).unwrap();
+        assert_eq!(o1, o2, "step {k}");
+        assert_eq!(by_hand.state().sim, inside.state().sim, "step {k}");
+        assert_eq!(observe(&by_hand), observe(&inside), "step {k}");
+        assert_eq!(a[1], full[1]);
+        assert_eq!(info(&inside, "filter_active"), f64::from(u8::from(f.active)), "step {k}");
+        assert_eq!(info(&inside, "filter_correction"), a[0] - full[0], "step {k}");
+        assert_eq!(info(&by_hand, "filter_active") + info(&by_hand, "filter_correction"), 0.0);
+        acted += usize::from(f.active);
+        if o1.terminated || o1.truncated {
+            // Straight ahead it may leave the road where the leader turns; it never reaches it.
+            assert_ne!(o1.reason, Some(TerminationReason::Collision), "step {k}");
+            break;
+        }
+    }
+    assert!(acted > 1000, "{acted}");
+}
+
+#[test]
+fn the_safety_filter_needs_an_agent_and_valid_parameters() {
+    use carfollow_core::control::safety::SafetyParams;
+    let mut cfg = Config { safety: Some(SafetyParams { gamma: 0.0, ..Default::default() }), ..Default::default() };
+    let e = Task::new(&cfg, 0).unwrap_err().to_string();
+    assert!(e.contains("safety.gamma = 0"), "{e}");
+    cfg.safety = Some(SafetyParams::default());
+    cfg.platoon.followers = 3;
+    cfg.platoon.agent_index = Some(0);
+    let e = Task::new(&cfg, 0).unwrap_err().to_string();
+    assert!(e.contains("platoon.agent_index") && e.contains("safety filter"), "{e}");
 }

@@ -208,3 +208,24 @@ fn protocol_scenarios_switch_targets_in_simd_lanes_like_single_envs() {
     ];
     check_parity(&cfgs, 2100, &[1, 2]);
 }
+
+#[test]
+fn the_safety_filter_in_the_step_batches_like_single_envs() {
+    // The filter acts inside the step, lane by lane, on each env's held sensors; with barriers
+    // wide enough that it acts in most steps (and a residual under it in some envs).
+    use carfollow_core::control::safety::SafetyParams;
+    let with = |c: &Config, i: usize| {
+        let mut c = c.clone();
+        c.safety = Some(SafetyParams { min_gap: [2.0, 30.0, 60.0][i % 3], lag: 0.2, ..Default::default() });
+        if i % 2 == 1 {
+            c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.4 });
+        }
+        c
+    };
+    let cfgs = configs();
+    let fast: Vec<&Config> = cfgs.iter().filter(|c| c.timing.control_hz == 100.0).collect();
+    let plain: Vec<Config> = (0..11).map(|i| with(fast[i % fast.len()], 2 * i)).collect();
+    let residual: Vec<Config> = (0..11).map(|i| with(fast[i % fast.len()], 2 * i + 1)).collect();
+    check_parity(&plain, 2100, &[1, 2]);
+    check_parity(&residual, 800, &[1, 2]);
+}

@@ -15,10 +15,10 @@ use carfollow_core::Config;
 
 /// FNV-1a over the bits of every diagnostic of every row, the diagnostics there were when the
 /// digests below were computed (the leader's acceleration and the residual base's action came
-/// later).
+/// later, as did the target switch and the safety filter).
 fn digest(rows: &[[f64; INFO_LEN]]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let added: Vec<usize> = ["accel_leader", "base_torque", "base_steering", "target", "target_switched"].iter().map(|a| INFO_FIELDS.iter().position(|f| f == a).unwrap()).collect();
+    let added: Vec<usize> = ["accel_leader", "base_torque", "base_steering", "target", "target_switched", "filter_active", "filter_correction"].iter().map(|a| INFO_FIELDS.iter().position(|f| f == a).unwrap()).collect();
     for row in rows {
         for v in row.iter().enumerate().filter(|(j, _)| !added.contains(j)).map(|(_, v)| v) {
             for b in v.to_bits().to_le_bytes() {

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::autopilot::Autopilot;
+use crate::control::safety::SafetyParams;
 use crate::control::smc::ControllerParams;
 use crate::control::spacing::SpacingPolicy;
 use crate::error::{Error, Result, inconsistent};
@@ -79,6 +80,9 @@ pub struct Config {
     pub action: ActionParams,
     /// A base controller the agent's action is added to (none by default).
     pub residual: Option<ResidualParams>,
+    /// A control-barrier safety filter on the agents' commands inside the step (none by
+    /// default): the torque lowered as little as the barrier on the gap needs.
+    pub safety: Option<SafetyParams>,
 }
 
 impl Config {
@@ -111,6 +115,12 @@ impl Config {
             r.validate("residual")?;
         }
         check_residual(self.residual.as_ref(), self.platoon.agent_index != Some(0))?;
+        if let Some(f) = &self.safety {
+            f.validate("safety")?;
+            if self.platoon.agent_index == Some(0) {
+                return Err(inconsistent("platoon", "agent_index", "the safety filter acts on an agent's commands, and 0 lets no agent drive"));
+            }
+        }
         if self.vehicle.tire_model == TireModel::Linear {
             if self.road.sets_friction() {
                 let name = if self.road.friction.is_some() { "friction" } else { "surface" };

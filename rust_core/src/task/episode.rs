@@ -44,6 +44,9 @@ pub struct FollowerEpisode {
     /// The residual base's action in the last step (zeros without one).
     #[serde(default)]
     pub base_action: [f64; 2],
+    /// The safety filter in the last step: `[active, correction]` (zeros without one).
+    #[serde(default)]
+    pub filter: [f64; 2],
 }
 
 /// The task's own per-episode state (the cars' lives in [`crate::sim::SimState`]).

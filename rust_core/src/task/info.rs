@@ -10,8 +10,10 @@ use crate::task::termination::TerminationReason;
 /// Names of the per-step diagnostics, in the order of [`info_row`]. SI units,
 /// angles in rad; `*_true` are the plant's exact values, `*_est` the observers'. `target` is the
 /// car ahead the follower tracks (0 the scenario's leader, `k` its other car `k - 1`; the
-/// `*_leader` fields are that car's), `target_switched` 1 in the step a switch ended.
-pub const INFO_FIELDS: [&str; 47] = [
+/// `*_leader` fields are that car's), `target_switched` 1 in the step a switch ended;
+/// `filter_active` 1 in a step where the `safety` filter changed the agent's command, and
+/// `filter_correction` what it changed the normalized torque by (0 without a filter).
+pub const INFO_FIELDS: [&str; 49] = [
     "t",
     "gap",
     "desired_gap",
@@ -58,6 +60,8 @@ pub const INFO_FIELDS: [&str; 47] = [
     "base_steering",
     "target",
     "target_switched",
+    "filter_active",
+    "filter_correction",
     "termination_code",
 ];
 
@@ -67,9 +71,10 @@ pub const INFO_LEN: usize = INFO_FIELDS.len();
 /// The diagnostics of [`INFO_FIELDS`] of a follower in state `t`, in order: what its observers
 /// estimate (`e`), what its actuators apply (`cmd`), the step's jerk and steering rate and the
 /// follower's own termination reason; `spacing` gives the desired gap, `base` a residual base
-/// controller's action in the step (zeros without one).
+/// controller's action in the step (zeros without one), `filter` the safety filter's
+/// `[active, correction]` in it (zeros without one).
 #[allow(clippy::too_many_arguments)] // one row of diagnostics from every stage's piece
-pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command, jerk: f64, steering_rate: f64, base: [f64; 2], reason: Option<TerminationReason>) -> [f64; INFO_LEN] {
+pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command, jerk: f64, steering_rate: f64, base: [f64; 2], filter: [f64; 2], reason: Option<TerminationReason>) -> [f64; INFO_LEN] {
     let gap = t.gap();
     let desired = spacing.desired_gap(t.follower.vx);
     let closing = t.rates.dxr; // dxr' > 0: the gap shrinks
@@ -121,6 +126,8 @@ pub fn info_row(spacing: &SpacingPolicy, t: &Truth, e: &Estimates, cmd: Command,
         base[1],
         t.target as f64,
         f64::from(u8::from(t.switched)),
+        filter[0],
+        filter[1],
         reason.map_or(0.0, |r| r.code() as f64),
     ]
 }

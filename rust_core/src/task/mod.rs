@@ -20,12 +20,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::autopilot::{AutopilotSteering, Pilot, steer_on_trail};
 use crate::control::smc::{ControllerInput, ControllerState};
+use crate::control::safety::SafetyFilter;
 use crate::control::trail::Trail;
 use crate::error::{Error, Result};
 use crate::leader::recorded::TrajectorySet;
 use crate::leader::{LeaderModel, Scenario};
 use crate::model::lanes::Real;
 use crate::model::vehicle::{Command, VehicleParams, VehicleState};
+use crate::sensing::sensors::Measurement;
 use crate::road::RoadOutline;
 use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, line_up};
 use crate::sim::{Lane, Sim, SimState, Truth};
@@ -95,6 +97,8 @@ pub(crate) struct TaskCore {
     pilots: Vec<Option<Pilot>>,
     /// The residual base controllers under the agents' actions (`residual`), per follower.
     bases: Vec<Option<Pilot>>,
+    /// The safety filters on the agents' commands (`safety`), per follower.
+    filters: Vec<Option<SafetyFilter>>,
     /// The commands of the current step (scratch).
     cmds: Vec<Command>,
     /// Each follower's action, controller state and steering before the current step (scratch).
@@ -109,6 +113,7 @@ struct Plan {
     action: [f64; 2],
     own: [f64; 2],
     base: [f64; 2],
+    filter: [f64; 2],
     pilot: Option<ControllerState>,
     steering: f64,
 }
@@ -401,6 +406,7 @@ impl TaskCore {
         sim.truths(&mut truth);
         let pilots: Vec<Option<Pilot>> = (0..n).map(|i| Self::pilot(cfg, i)).collect();
         let bases: Vec<Option<Pilot>> = (0..n).map(|i| Self::base(cfg, i)).collect();
+        let filters: Vec<Option<SafetyFilter>> = (0..n).map(|i| Self::filter(cfg, i)).collect::<Result<_>>()?;
         let followers = (0..n)
             .map(|i| FollowerEpisode {
                 last_action: [0.0; 2],
@@ -412,6 +418,7 @@ impl TaskCore {
                 pilot: pilots[i].as_ref().or(bases[i].as_ref()).and_then(Pilot::initial_state),
                 own_action: [0.0; 2],
                 base_action: [0.0; 2],
+                filter: [0.0; 2],
             })
             .collect();
         let trails = if cfg.platoon.steering == AutopilotSteering::Trail && pilots.iter().any(Option::is_some) {
@@ -430,6 +437,7 @@ impl TaskCore {
             truth,
             pilots,
             bases,
+            filters,
             cmds: vec![Command::default(); n],
             plan: vec![Plan::default(); n],
             string: vec![0.0; n],
@@ -458,6 +466,15 @@ impl TaskCore {
         let r = cfg.residual.as_ref().filter(|_| cfg.platoon.is_agent(i))?;
         let believed = cfg.controller.model.over(&nominal_vehicle(cfg, i));
         Some(Pilot::new(r.base.autopilot(), &cfg.controller, cfg.spacing, believed, cfg.timing.control_dt()))
+    }
+
+    /// The safety filter on follower `i`'s commands, if an agent drives it and `safety` is set:
+    /// on the car it believes it drives.
+    fn filter(cfg: &Config, i: usize) -> Result<Option<SafetyFilter>> {
+        match &cfg.safety {
+            Some(p) if cfg.platoon.is_agent(i) => Ok(Some(SafetyFilter::new(*p, &cfg.controller.model.over(&nominal_vehicle(cfg, i)))?)),
+            _ => Ok(None),
+        }
     }
 
     /// Whether follower `i`'s episode state holds a controller's state (a sliding-mode autopilot
@@ -539,19 +556,35 @@ impl TaskCore {
                     let believed = cfg.controller.model.over(&nominal);
                     let cmd = steer_on_trail(trail, &self.truth[i].follower, &cfg.controller, &believed, cmd);
                     let a = command_to_action(cmd, &nominal);
-                    Plan { action: a, own: a, base: [0.0; 2], pilot: state, steering: 0.0 }
+                    Plan { action: a, own: a, pilot: state, ..Plan::default() }
                 }
                 None => {
                     let own = cfg.action.integrate(f.own_action, actions[i], dt);
-                    match (self.base_action(sim, i), &cfg.residual) {
-                        (Some((base, state)), Some(r)) => Plan { action: r.combine(base, own), own, base, pilot: state, steering: 0.0 },
-                        _ => Plan { action: own, own, base: [0.0; 2], pilot: None, steering: 0.0 },
+                    let plan = match (self.base_action(sim, i), &cfg.residual) {
+                        (Some((base, state)), Some(r)) => Plan { action: r.combine(base, own), own, base, pilot: state, ..Plan::default() },
+                        _ => Plan { action: own, own, ..Plan::default() },
+                    };
+                    match &self.filters[i] {
+                        Some(filter) => Self::filtered(filter, &sim.input(i).meas, plan, &nominal),
+                        None => plan,
                     }
                 }
             };
             self.cmds[i] = action_to_command(plan.action, &nominal);
             self.plan[i] = Plan { steering: sim.applied(i).steering, ..plan };
         }
+    }
+
+    /// `plan` behind the safety filter, on the sensors `meas`: its action replaced by the
+    /// filtered one where the filter acts (the command the car gets, and the last action the
+    /// agent observes), and what it did.
+    fn filtered(filter: &SafetyFilter, meas: &Measurement, plan: Plan, nominal: &VehicleParams) -> Plan {
+        let f = filter.filter(meas, action_to_command(plan.action, nominal));
+        if !f.active {
+            return plan;
+        }
+        let action = command_to_action(f.command, nominal);
+        Plan { action, filter: [1.0, action[0] - plan.action[0]], ..plan }
     }
 
     /// After `sim` stepped on the planned commands: the truths, the autopilots'
@@ -590,6 +623,7 @@ impl TaskCore {
             f.last_action = plan.action;
             f.own_action = plan.own;
             f.base_action = plan.base;
+            f.filter = plan.filter;
             if plan.pilot.is_some() {
                 f.pilot = plan.pilot;
             }
@@ -639,7 +673,7 @@ impl TaskCore {
     /// Follower `i`'s diagnostics of [`INFO_FIELDS`] from `sim`.
     pub(crate) fn info_row<L: Real>(&self, sim: Lane<'_, L>, i: usize) -> [f64; INFO_LEN] {
         let f = &self.st.followers[i];
-        info_row(&self.cfg.spacing, &self.truth[i], &sim.estimates(i), sim.applied(i), f.jerk, f.steering_rate, f.base_action, f.reason)
+        info_row(&self.cfg.spacing, &self.truth[i], &sim.estimates(i), sim.applied(i), f.jerk, f.steering_rate, f.base_action, f.filter, f.reason)
     }
 }
 

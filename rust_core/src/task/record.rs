@@ -167,7 +167,7 @@ impl Episode for Replay<'_> {
 
     fn record(&self, rec: &mut Record) {
         let unobserved = Estimates { dxr_dot: f64::NAN, dyr_dot: f64::NAN, psi_r_dot: f64::NAN, yaw_rate_leader: f64::NAN, heading_leader: f64::NAN, converged: [false; 3] };
-        rec.rows.push(info_row(&self.task.config().spacing, &self.truth, &unobserved, Command::default(), self.jerk, 0.0, [0.0; 2], self.reason));
+        rec.rows.push(info_row(&self.task.config().spacing, &self.truth, &unobserved, Command::default(), self.jerk, 0.0, [0.0; 2], [0.0; 2], self.reason));
     }
 
     fn advance(&mut self, rec: &mut Record) -> Result<bool> {
