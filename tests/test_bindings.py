@@ -17,7 +17,7 @@ def test_default_config_round_trips_and_names_every_section() -> None:
     assert set(cfg) == {
         "scenario", "random", "trajectory", "excitation", "protocol", "target", "timing", "vehicle", "road",
         "sensors", "actuators", "observer", "spacing", "controller", "reward", "termination", "randomize",
-        "platoon", "v2v", "observation", "action", "residual",
+        "platoon", "v2v", "observation", "action", "residual", "safety",
     }  # fmt: skip
     assert carfollow.validate_config(cfg) == cfg
     assert cfg["vehicle"]["mass"] == 1500.0 and cfg["timing"] == {"physics_hz": 1000.0, "control_hz": 100.0}

@@ -35,8 +35,8 @@ def leaves(d: dict[str, Any], path: tuple[str, ...] = ()) -> list[str]:
 def test_every_field_of_the_default_configuration_is_documented_with_a_range() -> None:
     config = carfollow.default_config()
     assert set(leaves(config)) <= set(ROWS), sorted(set(leaves(config)) - set(ROWS))
-    # The residual section is absent by default and documented from its defaults.
-    assert {"residual.base", "residual.scale"} <= set(ROWS)
+    # The residual and safety sections are absent by default and documented from their defaults.
+    assert {"residual.base", "residual.scale", "safety.min_gap", "safety.gamma"} <= set(ROWS)
     for f in ROWS.values():
         assert f.doc and f.allowed, f.path
     assert ROWS["vehicle.mass"].allowed == "[50, 100000]"
@@ -72,8 +72,8 @@ def test_a_value_beyond_each_stated_end_is_refused_naming_the_field(
     path = field.path.split(".")
     base = carfollow.default_config()
     base["scenario"] = scenario
-    if path[0] == "residual":
-        base["residual"] = {"base": "smc"}
+    if path[0] in config_reference.OPTIONAL_SECTIONS:
+        base[path[0]] = config_reference.OPTIONAL_SECTIONS[path[0]]
     closed = {lo: m.group(1) == "[", hi: m.group(4) == "]"}
 
     def with_value(value: float) -> dict[str, Any]:

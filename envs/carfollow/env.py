@@ -241,6 +241,11 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
       from ``np_random``); the reset ``info`` holds the episode's values as ``param_*``
       (``carfollow.PARAM_FIELDS``). Controllers are not told the draws.
 
+    * ``safety={}`` (or its fields ``min_gap``, ``brake_max``, ``leader_brake_max``,
+      ``friction``, ``lag``, ``gamma``): a control-barrier safety filter inside the step that
+      lowers the agent's torque as little as keeps the barrier on the gap non-negative;
+      ``info["filter_active"]``, ``info["filter_correction"]`` report it.
+
     Every section is a dict of overrides of ``carfollow.default_config()``; unknown keys and
     out-of-range values raise ``carfollow.ConfigError`` (a ``ValueError``) naming the field and
     its allowed range. ``env.unwrapped.config`` is the effective configuration. The registered
@@ -281,6 +286,7 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
         v2v: dict[str, Any] | None = None,
         action: dict[str, Any] | None = None,
         residual: dict[str, Any] | None = None,
+        safety: dict[str, Any] | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode = {render_mode!r}; allowed: None, 'human', 'rgb_array'")
@@ -305,6 +311,7 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
             v2v=v2v,
             action=action,
             residual=residual,
+            safety=safety,
         )
         self._init_kwargs: dict[str, Any] = dict(scenario=scenario, observation=observation, **sections)
         self._core = _core.CoreEnv(config_dict(scenario, observation, sections), 0, trajectory_set(scenario, sections))

@@ -227,5 +227,5 @@ fn the_safety_filter_in_the_step_batches_like_single_envs() {
     let plain: Vec<Config> = (0..11).map(|i| with(fast[i % fast.len()], 2 * i)).collect();
     let residual: Vec<Config> = (0..11).map(|i| with(fast[i % fast.len()], 2 * i + 1)).collect();
     check_parity(&plain, 2100, &[1, 2]);
-    check_parity(&residual, 800, &[1, 2]);
+    check_parity(&residual, 2100, &[1, 2]);
 }
