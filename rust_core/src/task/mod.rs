@@ -97,8 +97,12 @@ pub(crate) struct TaskCore {
     pilots: Vec<Option<Pilot>>,
     /// The residual base controllers under the agents' actions (`residual`), per follower.
     bases: Vec<Option<Pilot>>,
-    /// The safety filters on the agents' commands (`safety`), per follower.
+    /// The safety filters on the agents' commands (`safety`), per follower; empty without the
+    /// section.
     filters: Vec<Option<SafetyFilter>>,
+    /// What each follower's filter did in the current step, `[active, correction]` (scratch;
+    /// empty without filters).
+    filtered: Vec<[f64; 2]>,
     /// The commands of the current step (scratch).
     cmds: Vec<Command>,
     /// Each follower's action, controller state and steering before the current step (scratch).
@@ -113,7 +117,6 @@ struct Plan {
     action: [f64; 2],
     own: [f64; 2],
     base: [f64; 2],
-    filter: [f64; 2],
     pilot: Option<ControllerState>,
     steering: f64,
 }
@@ -406,7 +409,9 @@ impl TaskCore {
         sim.truths(&mut truth);
         let pilots: Vec<Option<Pilot>> = (0..n).map(|i| Self::pilot(cfg, i)).collect();
         let bases: Vec<Option<Pilot>> = (0..n).map(|i| Self::base(cfg, i)).collect();
-        let filters: Vec<Option<SafetyFilter>> = (0..n).map(|i| Self::filter(cfg, i)).collect::<Result<_>>()?;
+        let filters: Vec<Option<SafetyFilter>> =
+            if cfg.safety.is_some() { (0..n).map(|i| Self::filter(cfg, i)).collect::<Result<_>>()? } else { Vec::new() };
+        let filtered = vec![[0.0; 2]; filters.len()];
         let followers = (0..n)
             .map(|i| FollowerEpisode {
                 last_action: [0.0; 2],
@@ -438,6 +443,7 @@ impl TaskCore {
             pilots,
             bases,
             filters,
+            filtered,
             cmds: vec![Command::default(); n],
             plan: vec![Plan::default(); n],
             string: vec![0.0; n],
@@ -556,17 +562,21 @@ impl TaskCore {
                     let believed = cfg.controller.model.over(&nominal);
                     let cmd = steer_on_trail(trail, &self.truth[i].follower, &cfg.controller, &believed, cmd);
                     let a = command_to_action(cmd, &nominal);
-                    Plan { action: a, own: a, pilot: state, ..Plan::default() }
+                    Plan { action: a, own: a, base: [0.0; 2], pilot: state, steering: 0.0 }
                 }
                 None => {
                     let own = cfg.action.integrate(f.own_action, actions[i], dt);
                     let plan = match (self.base_action(sim, i), &cfg.residual) {
-                        (Some((base, state)), Some(r)) => Plan { action: r.combine(base, own), own, base, pilot: state, ..Plan::default() },
-                        _ => Plan { action: own, own, ..Plan::default() },
+                        (Some((base, state)), Some(r)) => Plan { action: r.combine(base, own), own, base, pilot: state, steering: 0.0 },
+                        _ => Plan { action: own, own, base: [0.0; 2], pilot: None, steering: 0.0 },
                     };
-                    match &self.filters[i] {
-                        Some(filter) => Self::filtered(filter, &sim.input(i).meas, plan, &nominal),
-                        None => plan,
+                    match self.filters.get(i) {
+                        Some(Some(filter)) => {
+                            let (action, did) = Self::filtered(filter, &sim.input(i).meas, plan.action, &nominal);
+                            self.filtered[i] = did;
+                            Plan { action, ..plan }
+                        }
+                        _ => plan,
                     }
                 }
             };
@@ -575,16 +585,17 @@ impl TaskCore {
         }
     }
 
-    /// `plan` behind the safety filter, on the sensors `meas`: its action replaced by the
-    /// filtered one where the filter acts (the command the car gets, and the last action the
-    /// agent observes), and what it did.
-    fn filtered(filter: &SafetyFilter, meas: &Measurement, plan: Plan, nominal: &VehicleParams) -> Plan {
-        let f = filter.filter(meas, action_to_command(plan.action, nominal));
+    /// `action` behind the safety filter, on the sensors `meas`: the filtered action where the
+    /// filter acts (the command the car gets, and the last action the agent observes), and what
+    /// it did, `[active, correction]`. Out of line: the default path holds no trace of it.
+    #[inline(never)]
+    fn filtered(filter: &SafetyFilter, meas: &Measurement, action: [f64; 2], nominal: &VehicleParams) -> ([f64; 2], [f64; 2]) {
+        let f = filter.filter(meas, action_to_command(action, nominal));
         if !f.active {
-            return plan;
+            return (action, [0.0; 2]);
         }
-        let action = command_to_action(f.command, nominal);
-        Plan { action, filter: [1.0, action[0] - plan.action[0]], ..plan }
+        let filtered = command_to_action(f.command, nominal);
+        (filtered, [1.0, filtered[0] - action[0]])
     }
 
     /// After `sim` stepped on the planned commands: the truths, the autopilots'
@@ -623,7 +634,9 @@ impl TaskCore {
             f.last_action = plan.action;
             f.own_action = plan.own;
             f.base_action = plan.base;
-            f.filter = plan.filter;
+            if let Some(&did) = self.filtered.get(i) {
+                f.filter = did;
+            }
             if plan.pilot.is_some() {
                 f.pilot = plan.pilot;
             }
