@@ -131,7 +131,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.gif:
         from carfollow.render import write_gif
 
-        control_hz = float(carfollow.validate_config(getattr(env.unwrapped, "config", None))["timing"]["control_hz"])
+        control_hz = float(env.metadata["render_fps"])  # the control rate: frames in real time
         if args.fps > control_hz:
             raise carfollow.ConfigError(f"--fps = {args.fps}; allowed: (0, {control_hz:g}] (the control rate)")
         every = max(1, round(control_hz / args.fps))
