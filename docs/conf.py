@@ -40,3 +40,8 @@ autodoc_typehints = "description"
 # Gymnasium's own docstrings (reset, step, ...) are written for its docs, not these.
 autodoc_inherit_docstrings = False
 autodoc_default_options = {"members": True, "show-inheritance": True}
+# The optional extras' packages (training, Ray, platoons of agents, traffic sources) are mocked,
+# so that `pip install ".[docs]"` builds the whole API without them; the tests build the site
+# with them blocked.
+OPTIONAL_PACKAGES = ["stable_baselines3", "ray", "rliable", "pettingzoo", "highway_env", "libsumo", "sumo", "torch"]
+autodoc_mock_imports = OPTIONAL_PACKAGES

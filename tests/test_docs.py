@@ -173,14 +173,61 @@ def test_every_documented_command_runs_as_documented(tmp_path: Path) -> None:
 # -- the site --------------------------------------------------------------------------------
 
 
+#: The import names of what the extras beyond the base install and `docs` bring (None: the base
+#: install or the docs extra has it too). The documented build, `pip install ".[docs]"` and
+#: sphinx, must not need any of them.
+EXTRA_IMPORTS = {
+    "stable-baselines3": "stable_baselines3",
+    "rich": "rich",
+    "tqdm": None,
+    "pyyaml": None,  # MyST's own dependency
+    "tensorboard": "tensorboard",
+    "rliable": "rliable",
+    "pandas": "pandas",
+    "highway-env": "highway_env",
+    "eclipse-sumo": "sumo",
+    "libsumo": "libsumo",
+    "pettingzoo": "pettingzoo",
+    "ray": "ray",
+}
+#: Runs sphinx with the extras' packages unimportable, as in an install of the docs extra alone.
+WITHOUT_EXTRAS = """
+import importlib.abc, sys
+blocked = set(sys.argv.pop(1).split(","))
+class NotInstalled(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in blocked:
+            raise ImportError(f"No module named {name!r} (not in the docs extra)")
+sys.meta_path.insert(0, NotInstalled())
+from sphinx.cmd.build import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def extras_beyond_docs() -> set[str]:
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    names = set()
+    for extra in ("rl", "bench", "sumo", "marl", "ray"):
+        for req in extras[extra]:
+            name = re.split(r"[\[<>=!~ ]", req, maxsplit=1)[0].lower()
+            if name != "carfollow":
+                names.add(name)
+    return names
+
+
 def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
-    # The documented build, into a scratch directory (the generated pages go to docs/generated,
-    # which git ignores).
+    # The documented build with the install it documents (the docs extra: the optional extras'
+    # packages cannot be imported), into a scratch directory (the generated pages go to
+    # docs/generated, which git ignores).
+    assert extras_beyond_docs() == set(EXTRA_IMPORTS), "name the import of every extra's requirement"
+    blocked = ",".join(sorted({m for m in EXTRA_IMPORTS.values() if m} | {"torch"}))
     out = tmp_path / "html"
+    build = ["-W", "--keep-going", "-E", "-q", "-b", "html", "docs", str(out)]
     r = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-E", "-q", "-b", "html", "docs", str(out)],
-        cwd=ROOT, capture_output=True, text=True,
-    )  # fmt: skip
+        [sys.executable, "-c", WITHOUT_EXTRAS, blocked, *build], cwd=ROOT, capture_output=True, text=True
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
     import carfollow
 
