@@ -127,10 +127,10 @@ def render_episode(env_id: str) -> Path:
     """The id's episode under the reference, as the documented command writes it."""
     gif = OUT / "envs" / f"{_slug(env_id)}.gif"
     if not gif.exists():
-        csv = Path(tempfile.mkdtemp()) / "episode.csv"
-        with contextlib.redirect_stdout(io.StringIO()):
+        # The time series the command also writes is not kept.
+        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
             code = carfollow_main(["simulate", "--env", env_id, "--policy", "smc", "--seed", "0",
-                                   "--out", str(csv), "--gif", str(gif), "--quiet"])  # fmt: skip
+                                   "--out", str(Path(tmp) / "episode.csv"), "--gif", str(gif), "--quiet"])  # fmt: skip
         if code != 0:
             raise RuntimeError(f"carfollow simulate --env {env_id} failed ({code})")
     return gif
@@ -142,10 +142,10 @@ def env_page(env_id: str) -> str:
     env = gym.make(shown)
     core: Any = env.unwrapped
     cfg = core.config
-    obs, info = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     spec = env.spec
     assert spec is not None
-    kwargs = {k: v for k, v in gym.spec(env_id).kwargs.items()}
+    kwargs = dict(gym.spec(env_id).kwargs)
     steps = spec.max_episode_steps
     dt = 1.0 / cfg["timing"]["control_hz"]
     episode = "the recording (or `trajectory.window`)" if steps is None else f"{steps * dt:g} s ({steps} steps)"

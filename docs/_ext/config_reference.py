@@ -15,6 +15,7 @@ A field without a doc comment, or one whose range cannot be read, is an error: t
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -76,6 +77,7 @@ def _snake(name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
 
 
+@functools.cache
 def rust_definitions() -> tuple[dict[str, dict[str, tuple[str, str]]], dict[str, dict[str, str]]]:
     """Every deserializable struct's fields as ``{struct: {field: (type, doc)}}`` and every
     enum's variants as ``{enum: {snake_name: doc}}``, from the core's sources."""
