@@ -10,6 +10,8 @@
 //! SIMD registers (the same arithmetic as one env alone, lane by lane). A block is one job of
 //! the thread pool.
 
+pub mod plan;
+
 use std::sync::Arc;
 
 use rayon::prelude::*;
@@ -310,6 +312,17 @@ impl Batch {
         Ok(Self { blocks, n: cfgs.len(), obs_len: layout.len(), rows: rows as usize, workers })
     }
 
+    /// `n` copies of `task` (its state included), stepped on the caller's thread: e.g. the
+    /// candidates a planner rolls out from one snapshot.
+    pub fn copies(task: &Task, n: usize) -> Result<Self> {
+        if n == 0 {
+            return Err(inconsistent("", "num_envs", "a batch needs at least one env"));
+        }
+        let mut tasks = std::iter::repeat_n(task, n).cloned();
+        let blocks = (0..n.div_ceil(WIDTH)).map(|_| Block::new(tasks.by_ref().take(WIDTH).collect())).collect();
+        Ok(Self { blocks, n, obs_len: task.config().layout().len(), rows: task.len(), workers: Workers::Caller })
+    }
+
     /// `n` envs sharing one configuration.
     pub fn uniform(cfg: &Config, seeds: &[u64], threads: usize) -> Result<Self> {
         Self::new(&vec![cfg.clone(); seeds.len()], seeds, threads)
@@ -371,6 +384,16 @@ impl Batch {
         let mut task = self.task(i)?;
         task.set_state(st)?;
         let (b, e) = self.locate(i)?;
+        self.blocks[b].put(e, task)
+    }
+
+    /// Env `i` becomes a copy of `task`, which must have env `i`'s configuration (e.g. a
+    /// snapshot to roll out from); nothing changes on an error.
+    pub fn load(&mut self, i: usize, task: Task) -> Result<()> {
+        let (b, e) = self.locate(i)?;
+        if task.config() != self.blocks[b].cores[e].config() {
+            return Err(inconsistent("", "task", format!("env {i} of the batch has another configuration than the task loaded into it")));
+        }
         self.blocks[b].put(e, task)
     }
 
