@@ -97,3 +97,25 @@ def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() ->
         assert got[spec][:2] == want[spec], spec
     command = "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr --episodes 20"
     assert re.search(re.escape(command), PAGE.read_text())
+
+
+def test_a_pretrained_policy_plays_behind_the_safety_filter_in_the_benchmark() -> None:
+    # The filter wraps the model for the vector env each job plays in (the model loaded once).
+    data = benchmark.run(
+        {"ppo_dr": ["pretrained:ppo_dr"], "ppo_dr+safety": ["pretrained:ppo_dr+safety"]},
+        conditions=["nominal"],
+        n_episodes=1,
+        progress=False,
+    )
+    plain, filtered = (data["results"][k]["nominal"] for k in ("ppo_dr", "ppo_dr+safety"))
+    assert plain["episodes"] == filtered["episodes"] == 3
+    assert np.isfinite(filtered["score"])
+
+
+def test_a_residual_policy_behind_the_filter_is_filtered_inside_the_step() -> None:
+    # The wrapper would clip the residual, not the command: the env's own filter runs instead.
+    kwargs = agent_kwargs("pretrained:residual_dr+safety")
+    assert kwargs["safety"] == {} and kwargs["residual"] == agent_kwargs("pretrained:residual_dr")["residual"]
+    eps = {k: benchmark.run({k: [k]}, conditions=["nominal"], n_episodes=1, progress=False)["results"][k]["nominal"]
+           for k in ("pretrained:residual_dr", "pretrained:residual_dr+safety")}  # fmt: skip
+    assert all(e["episodes"] == 3 for e in eps.values())

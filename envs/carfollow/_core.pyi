@@ -28,6 +28,7 @@ __all__ = [
     "CoreBatch",
     "CoreEnv",
     "MpcController",
+    "Oracle",
     "ReferenceController",
     "SafetyFilter",
     "TrajectorySet",
@@ -191,6 +192,17 @@ class SafetyFilter:
     def filter(
         self, obs: npt.NDArray[np.float32], actions: npt.NDArray[np.float32]
     ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_], npt.NDArray[np.float64]]: ...
+
+@final
+class Oracle:
+    def __new__(cls, num_envs: int, params: dict[str, Any] | None = None) -> Oracle: ...
+    @property
+    def params(self) -> dict[str, Any]: ...
+    @property
+    def values(self) -> list[float]: ...
+    def reset(self) -> None: ...
+    def act_batch(self, batch: CoreBatch) -> npt.NDArray[np.float32]: ...
+    def act_env(self, env: CoreEnv) -> npt.NDArray[np.float32]: ...
 
 @final
 class ClassicalController:

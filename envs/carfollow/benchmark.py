@@ -76,8 +76,8 @@ def episodes(n: int, env_id: str = DEFAULT_ENV) -> tuple[list[str], list[int], d
 
 def parse_policies(specs: Sequence[str]) -> dict[str, list[str]]:
     """Command-line policies as ``label -> runs``: ``smc``, ``idm``, ``pd``, ``mpc``, ``mpc_lag``,
-    ``random``,
-    ``recorded`` (the trajectory file's own follower, on recorded leaders), a saved model
+    ``random``, ``oracle`` (privileged: it plans on the simulator), ``recorded`` (the trajectory
+    file's own follower, on recorded leaders), a saved model
     (SB3's ``PATH.zip``, RLlib's ``PATH.rllib``; labelled by its directory), or ``LABEL=GLOB``
     for several runs of one policy (e.g. ``'ppo=runs/ppo/seed*/model.zip'``, quoted so that the
     shell leaves the glob to us); any of them with ``+safety`` appended, behind the safety filter."""

@@ -275,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument(
         "--policy",
         default="smc",
-        help="smc, idm, pd, mpc, mpc_lag, random, pretrained:NAME, or a saved model (PATH.zip of SB3, "
+        help="smc, idm, pd, mpc, mpc_lag, random, oracle, pretrained:NAME, or a saved model (PATH.zip of SB3, "
         "PATH.rllib of RLlib)",
     )
     s.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
@@ -286,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     s.set_defaults(run=_cmd_simulate)
     b = sub.add_parser("benchmark", help="rank policies across the robustness conditions: leaderboard and heat maps")
     b.add_argument("--policies", nargs="+", default=["smc", "idm", "pd", "random"],
-                   help="smc, idm, pd, mpc, mpc_lag, random, pretrained:NAME, PATH.zip, PATH.rllib, or "
+                   help="smc, idm, pd, mpc, mpc_lag, random, oracle, pretrained:NAME, PATH.zip, PATH.rllib, or "
                         "'LABEL=GLOB' for several runs of one policy")  # fmt: skip
     b.add_argument("--episodes", type=int, default=20, help="held-out Random-v0 episodes per condition (default 20)")
     b.add_argument("--env", default="carfollow/Random-v0", choices=list(carfollow.ENV_IDS),

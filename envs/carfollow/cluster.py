@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from carfollow.evaluation import rollouts
-from carfollow.policies import is_model, load_model
+from carfollow.policies import SAFETY_SUFFIX, behind_filter, is_model, load_model, resolve
 
 __all__ = ["Job", "connect", "play"]
 
@@ -35,10 +35,15 @@ def connect(address: str) -> None:
         ray.init(address=address, include_dashboard=False if address == "local" else None, log_to_driver=False)
 
 
+def _model(spec: str) -> str:
+    """The saved model a spec plays (``pretrained:NAME`` resolved, ``+safety`` taken off)."""
+    return resolve(spec).removesuffix(SAFETY_SUFFIX)
+
+
 def _files(spec: str) -> dict[str, bytes]:
     """A saved model's files (the model, a directory's tree, the ``model.json`` sidecar), by
     their paths relative to the model's parent directory."""
-    path = Path(spec.rstrip("/"))
+    path = Path(_model(spec).rstrip("/"))
     paths = [path, *sorted(path.rglob("*"))] if path.is_dir() else [path]
     sidecar = path.with_suffix(".json")
     if sidecar.exists():
@@ -54,7 +59,8 @@ def _play(spec: str, files: dict[str, bytes] | None, *args: Any) -> list[dict[st
         for rel, data in files.items():
             (Path(tmp) / rel).parent.mkdir(parents=True, exist_ok=True)
             (Path(tmp) / rel).write_bytes(data)
-        return rollouts(str(Path(tmp) / Path(spec.rstrip("/")).name), *args)
+        suffix = SAFETY_SUFFIX if spec.endswith(SAFETY_SUFFIX) else ""
+        return rollouts(str(Path(tmp) / Path(_model(spec).rstrip("/")).name) + suffix, *args)
 
 
 def play(
@@ -67,9 +73,15 @@ def play(
         models: dict[str, Any] = {}
         out = []
         for i, (spec, scenarios, seeds, sections) in enumerate(jobs):
-            if is_model(spec) and spec not in models:
-                models[spec] = load_model(spec)
-            out.append(rollouts(spec, scenarios, seeds, sections, policy=models.get(spec)))
+            policy = None
+            if is_model(spec):
+                key = _model(spec)
+                if key not in models:
+                    models[key] = load_model(key)
+                model = models[key]
+                # Behind the filter, which reads the vector env it acts on.
+                policy = (lambda env, m=model: behind_filter(m, env)) if spec.endswith(SAFETY_SUFFIX) else model
+            out.append(rollouts(spec, scenarios, seeds, sections, policy=policy))
             if done:
                 done(i)
         return out

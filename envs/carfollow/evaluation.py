@@ -39,9 +39,9 @@ ANOTHER_VEHICLE = "another_vehicle"
 
 
 #: The env kwargs that belong to the agent, not to the world: its control rate, what it observes
-#: (the mode, and ``actuators.observed``) and how its action becomes a command (``action``,
-#: ``residual``).
-AGENT_SECTIONS = ("timing", "observation", "action", "residual")
+#: (the mode, and ``actuators.observed``), how its action becomes a command (``action``,
+#: ``residual``) and the filter on that command (``safety``).
+AGENT_SECTIONS = ("timing", "observation", "action", "residual", "safety")
 
 
 def split_agent(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -74,10 +74,11 @@ def episodes(
     series: Sequence[str] = SERIES,
 ) -> list[Episode]:
     """Plays one episode per ``(scenarios[i], seeds[i])`` with the policy ``spec`` (``"smc"``,
-    ``"idm"``, ``"pd"``, ``"random"``, ``"recorded"`` or a model path; or ``policy``, already made
-    for these envs), all at once in one native vector env configured by ``sections`` (merged over
-    the policy's :func:`agent_kwargs`); returns each episode's record of the diagnostics the
-    metrics read (``carfollow.metrics.SERIES``; or ``series``)."""
+    ``"idm"``, ``"pd"``, ``"random"``, ``"oracle"``, ``"recorded"`` or a model path; or ``policy``,
+    already made for these envs, or a function that makes it from the vector env), all at once
+    in one native vector env configured by ``sections`` (merged over the policy's
+    :func:`agent_kwargs`); returns each episode's record of the diagnostics the metrics read
+    (``carfollow.metrics.SERIES``; or ``series``)."""
     n = len(seeds)
     if len(scenarios) != n:
         raise ValueError(f"{len(scenarios)} scenarios for {n} seeds")
@@ -87,6 +88,8 @@ def episodes(
     vec = CarFollowVectorEnv(num_envs=n, scenario=list(scenarios), **kwargs)
     if policy is None:
         policy = make_policy(spec, vec)
+    elif not hasattr(policy, "predict"):
+        policy = policy(vec)  # a function of the env: a policy that reads the env it acts on
     reset = getattr(policy, "reset", None)
     if callable(reset):
         reset()  # a policy made before (for other episodes) starts these fresh

@@ -15,11 +15,14 @@ __all__ = [
     "HeadwayPDPolicy",
     "IDMPolicy",
     "MPCPolicy",
+    "ORACLE_ENV_KWARGS",
+    "OraclePolicy",
     "POLICIES",
     "RandomPolicy",
     "SafetyFilteredPolicy",
     "SlidingModePolicy",
     "TRACE_FIELDS",
+    "behind_filter",
     "env_config",
     "load_model",
     "make_policy",
@@ -186,6 +189,83 @@ class _LaggedMPC(MPCPolicy):
         super().__init__(env, params, model_lag=True)
 
 
+class OraclePolicy:
+    """The privileged sampling planner (MPPI on the simulator itself, in Rust): every
+    ``params["hold"]`` control periods it rolls ``params["samples"]`` candidate action sequences
+    out from a copy of each env's complete state, in the native batch, and applies the first
+    decision of the best. It sees the leader's future, the sensor noise and the episode's
+    physical parameters as the simulation will play them, so it is an upper reference, not a
+    controller: its score is how much of a condition's return is achievable at all (a lower
+    bound on the best possible, growing with the budget). ``params`` overrides the budget and
+    sampling (``OraclePolicy(env).params`` lists them); the ``oracle`` spec runs it as a
+    residual on the reference (``carfollow.policies.ORACLE_ENV_KWARGS``), so its zero sequence
+    is the reference itself.
+
+    ``env`` is the :class:`carfollow.CarFollowVectorEnv` or the single env it acts on (it reads
+    their state); pairs only. ``values`` holds each env's predicted return over the last plan's
+    horizon and tail.
+    """
+
+    def __init__(self, env: Any, params: dict[str, Any] | None = None) -> None:
+        # The simulator under the env: a vector env's (or its SB3 wrapper's) batch, a single env's.
+        holders = (env, getattr(env, "_b", None), getattr(env, "unwrapped", None))
+        cores = [getattr(h, a, None) for h in holders for a in ("core", "_core")]
+        self._batch = next((c for c in cores if isinstance(c, _core.CoreBatch)), None)
+        self._env = next((c for c in cores if isinstance(c, _core.CoreEnv)), None)
+        if self._batch is None and self._env is None:
+            raise ConfigError(
+                "the oracle plans on the simulator: it needs a carfollow env or CarFollowVectorEnv, "
+                f"not {type(env).__name__}"
+            )
+        self._oracle = _core.Oracle(self._batch.num_envs if self._batch is not None else 1, params)
+        #: The effective planner parameters.
+        self.params: dict[str, Any] = self._oracle.params
+
+    @property
+    def values(self) -> np.ndarray:
+        """Each env's predicted return over its last plan's horizon and tail."""
+        return np.asarray(self._oracle.values)
+
+    def reset(self) -> None:
+        """Forgets the plans: the next call plans afresh."""
+        self._oracle.reset()
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """The actions for the env's current state (the observation is not read: the planner
+        sees more); returns ``(actions, None)``."""
+        if self._batch is not None:
+            return self._oracle.act_batch(self._batch), None
+        assert self._env is not None  # one of the two, checked when made
+        return self._oracle.act_env(self._env), None
+
+
+def behind_filter(policy: Any, env: Any) -> Any:
+    """``policy`` behind the safety filter in ``env``: the env's own when it has a ``safety``
+    section (run in the step, on the command a residual or the rate mode forms), else
+    :class:`SafetyFilteredPolicy` on its actions. A residual or rate-mode agent without the
+    section is refused: its actions are not the commands the wrapper filters."""
+    cfg = env_config(env)
+    if cfg.get("safety") is not None:
+        return policy
+    if cfg.get("residual") is not None or cfg["action"]["mode"] == "rate":
+        raise ConfigError(
+            "a residual or rate-mode policy is filtered inside the step: make its env with safety={} "
+            "(carfollow.agent_kwargs('SPEC+safety') includes it)"
+        )
+    return SafetyFilteredPolicy(policy, env)
+
+
+#: What the ``oracle`` spec brings to the env it is scored in: it plans residuals on the
+#: reference, at full authority.
+ORACLE_ENV_KWARGS: dict[str, Any] = {"residual": {"base": "smc", "scale": 1.0}}
+
+
 class SafetyFilteredPolicy:
     """Any policy with the control-barrier safety filter on its actions (the ``"SPEC+safety"``
     spec; :class:`carfollow.wrappers.SafetyFilter` is the same filter as an env wrapper): the
@@ -284,6 +364,7 @@ POLICIES = {
     "mpc": MPCPolicy,
     "mpc_lag": _LaggedMPC,
     "random": RandomPolicy,
+    "oracle": OraclePolicy,
 }
 #: Saved models: stable-baselines3's zip files (``baselines/train.py``) and RLlib modules
 #: (``baselines/train_rllib.py``, ``carfollow.rllib.save``), each with a ``model.json`` sidecar.
@@ -338,17 +419,25 @@ def is_model(spec: str) -> bool:
 
 def model_env_kwargs(spec: str) -> dict[str, Any]:
     """The env kwargs a policy acts in: a saved model's training ones (its ``model.json``
-    sidecar), else none (the defaults)."""
+    sidecar), the oracle's ``ORACLE_ENV_KWARGS``, else none (the defaults); behind the
+    filter (``+safety``), a residual or rate-mode agent's also have ``safety={}``
+    (:func:`behind_filter`)."""
     import json
 
     spec = resolve(spec)
-    if not is_model(spec):
-        return {}
-    sidecar = Path(spec.removesuffix(SAFETY_SUFFIX).rstrip("/")).with_suffix(".json")
-    if sidecar.exists():
-        kwargs: dict[str, Any] = json.loads(sidecar.read_text()).get("env_kwargs", {})
-        return kwargs
-    return {}
+    base = spec.removesuffix(SAFETY_SUFFIX)
+    kwargs: dict[str, Any] = {}
+    if base == "oracle":
+        kwargs = {k: dict(v) for k, v in ORACLE_ENV_KWARGS.items()}
+    elif is_model(spec):
+        sidecar = Path(base.rstrip("/")).with_suffix(".json")
+        if sidecar.exists():
+            kwargs = json.loads(sidecar.read_text()).get("env_kwargs", {})
+    # A residual or rate-mode agent is filtered inside the step (see behind_filter).
+    acts_through = kwargs.get("residual") is not None or (kwargs.get("action") or {}).get("mode") == "rate"
+    if spec.endswith(SAFETY_SUFFIX) and acts_through:
+        kwargs = {**kwargs, "safety": {}}
+    return kwargs
 
 
 def load_model(path: str) -> Any:
@@ -381,13 +470,13 @@ def load_model(path: str) -> Any:
 
 
 def make_policy(spec: str, env: Any, seed: int = 0) -> Any:
-    """``"smc"``, ``"idm"``, ``"pd"``, ``"mpc"``, ``"mpc_lag"``, ``"random"``, a shipped
+    """``"smc"``, ``"idm"``, ``"pd"``, ``"mpc"``, ``"mpc_lag"``, ``"random"``, ``"oracle"``, a shipped
     ``"pretrained:NAME"`` or a path to a saved model (SB3's ``.zip``, RLlib's ``.rllib``), for
     ``env``; any of them with ``"+safety"``
     appended behind the safety filter (:class:`SafetyFilteredPolicy`)."""
     spec = resolve(spec)
     if spec.endswith(SAFETY_SUFFIX):
-        return SafetyFilteredPolicy(make_policy(spec.removesuffix(SAFETY_SUFFIX), env, seed), env)
+        return behind_filter(make_policy(spec.removesuffix(SAFETY_SUFFIX), env, seed), env)
     if spec in POLICIES:
         return RandomPolicy(env, seed) if spec == "random" else POLICIES[spec](env)
     if is_model(spec):

@@ -7,7 +7,8 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 
 use super::errors::{self, IntoPy};
-use super::{config_from, contiguous, from_python, valid_config_from};
+use super::{CoreBatch, CoreEnv, config_from, contiguous, from_python, valid_config_from};
+use crate::batch::plan::{Planner, PlannerParams};
 use crate::control::mpc::{MPC_STATE_LEN, Mpc, MpcParams, MpcState};
 use crate::control::safety::SafetyParams;
 use crate::control::smc::{CONTROLLER_STATE_LEN, ControllerState, ControllerTrace, SlidingModeController};
@@ -291,11 +292,76 @@ impl SafetyFilter {
     }
 }
 
+/// The privileged sampling planner ([`crate::batch::plan`]): one planner per env of a native
+/// vector env (or of one env), reading the env's complete state, the planners run in parallel
+/// with the GIL released.
+#[pyclass(module = "carfollow._core")]
+pub(crate) struct Oracle {
+    params: PlannerParams,
+    planners: Vec<Planner>,
+}
+
+impl Oracle {
+    fn check_envs(&self, n: usize) -> PyResult<()> {
+        if n != self.planners.len() {
+            return Err(errors::to_py(Error::Shape { field: "envs".into(), got: n, expected: self.planners.len() }));
+        }
+        Ok(())
+    }
+}
+
+#[pymethods]
+impl Oracle {
+    #[new]
+    #[pyo3(signature = (num_envs, params = None))]
+    fn new(num_envs: usize, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let params: PlannerParams = section(params, "oracle")?;
+        let planners = (0..num_envs.max(1)).map(|_| Planner::new(params)).collect::<crate::error::Result<Vec<_>>>().py()?;
+        Ok(Self { params, planners })
+    }
+
+    /// The effective parameters.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        super::to_python(py, &self.params)
+    }
+
+    /// The predicted return of each env's kept plan over its horizon.
+    #[getter]
+    fn values(&self) -> Vec<f64> {
+        self.planners.iter().map(Planner::value).collect()
+    }
+
+    /// Forgets every env's plan.
+    fn reset(&mut self) {
+        self.planners.iter_mut().for_each(Planner::reset);
+    }
+
+    /// Actions `(n, 2)` float32 for the envs of `batch` (zeros where an episode has ended).
+    fn act_batch<'py>(&mut self, py: Python<'py>, batch: PyRef<'py, CoreBatch>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let b = &batch.batch;
+        self.check_envs(b.len())?;
+        let planners = &mut self.planners;
+        let actions = py.detach(|| planners.par_iter_mut().enumerate().map(|(i, p)| p.act(&b.task(i)?)).collect::<crate::error::Result<Vec<_>>>()).py()?;
+        let flat = actions.iter().flat_map(|a| a.map(|v| v as f32)).collect();
+        PyArray1::from_vec(py, flat).reshape([b.len(), 2])
+    }
+
+    /// The action `(2,)` float32 for the one env `env`.
+    fn act_env<'py>(&mut self, py: Python<'py>, env: PyRef<'py, CoreEnv>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.check_envs(1)?;
+        let (planner, task) = (&mut self.planners[0], &env.task);
+        let a = py.detach(|| planner.act(task)).py()?;
+        Ok(PyArray1::from_vec(py, a.map(|v| v as f32).to_vec()))
+    }
+}
+
 /// Adds the controllers to the module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ReferenceController>()?;
     m.add_class::<ClassicalController>()?;
     m.add_class::<MpcController>()?;
     m.add_class::<SafetyFilter>()?;
+    m.add_class::<Oracle>()?;
     m.add("MPC_STATE_LEN", MPC_STATE_LEN)
 }

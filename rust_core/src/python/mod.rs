@@ -151,8 +151,8 @@ fn trajectories(t: Option<&Bound<'_, TrajectorySet>>) -> Option<Arc<crate::leade
 
 /// One car-following environment (the Gymnasium env wraps it).
 #[pyclass(module = "carfollow._core")]
-struct CoreEnv {
-    task: Task,
+pub(crate) struct CoreEnv {
+    pub(crate) task: Task,
 }
 
 #[pymethods]
@@ -403,8 +403,8 @@ pub(crate) fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(a:
 /// Many independent environments stepped in parallel with the GIL released. Every call returns
 /// `(obs, rewards, terminated, truncated, info, reward_terms)` as fresh arrays.
 #[pyclass(module = "carfollow._core")]
-struct CoreBatch {
-    batch: Batch,
+pub(crate) struct CoreBatch {
+    pub(crate) batch: Batch,
 }
 
 impl CoreBatch {
