@@ -195,16 +195,18 @@ def training(seconds: float) -> dict[str, float]:
 
 def controllers(seconds: float) -> str:
     """Wall time per control step of each built-in controller, as a markdown table."""
-    from carfollow.policies import MPCPolicy, make_policy
+    from carfollow.policies import MPCPolicy, make_policy, model_env_kwargs
 
     def spec(name: str) -> Callable[[Any], Any]:
         return lambda env: make_policy(name, env)
 
     cases: dict[str, Callable[[Any], Any]] = {name: spec(name) for name in ("smc", "idm", "pd", "mpc", "mpc_lag")}
     cases["mpc, every = 5 (20 Hz)"] = lambda env: MPCPolicy(env, {"every": 5})
+    # Privileged, not a controller: it plans every 10th step (p99 is a plan, the mean a tenth).
+    cases["oracle (one thread)"] = spec("oracle")
     lines = ["| controller | mean per step | p99 | mean / 10 ms period |", "|---|---:|---:|---:|"]
     for name, make in cases.items():
-        env = gym.make("carfollow/Random-v0")
+        env = gym.make("carfollow/Random-v0", **model_env_kwargs(name.split(" ")[0]))
         policy = make(env)
         obs, _ = env.reset(seed=0)
         times: list[float] = []
