@@ -245,6 +245,12 @@ class OraclePolicy:
         return self._oracle.act_env(self._env), None
 
 
+def _acts_through(cfg: dict[str, Any]) -> bool:
+    """Whether an agent's action is not the command the car gets (a ``residual`` or the rate
+    mode), in an env's configuration or its kwargs."""
+    return cfg.get("residual") is not None or (cfg.get("action") or {}).get("mode") == "rate"
+
+
 def behind_filter(policy: Any, env: Any) -> Any:
     """``policy`` behind the safety filter in ``env``: the env's own when it has a ``safety``
     section (run in the step, on the command a residual or the rate mode forms), else
@@ -253,7 +259,7 @@ def behind_filter(policy: Any, env: Any) -> Any:
     cfg = env_config(env)
     if cfg.get("safety") is not None:
         return policy
-    if cfg.get("residual") is not None or cfg["action"]["mode"] == "rate":
+    if _acts_through(cfg):
         raise ConfigError(
             "a residual or rate-mode policy is filtered inside the step: make its env with safety={} "
             "(carfollow.agent_kwargs('SPEC+safety') includes it)"
@@ -434,8 +440,7 @@ def model_env_kwargs(spec: str) -> dict[str, Any]:
         if sidecar.exists():
             kwargs = json.loads(sidecar.read_text()).get("env_kwargs", {})
     # A residual or rate-mode agent is filtered inside the step (see behind_filter).
-    acts_through = kwargs.get("residual") is not None or (kwargs.get("action") or {}).get("mode") == "rate"
-    if spec.endswith(SAFETY_SUFFIX) and acts_through:
+    if spec.endswith(SAFETY_SUFFIX) and _acts_through(kwargs):
         kwargs = {**kwargs, "safety": {}}
     return kwargs
 
@@ -472,8 +477,8 @@ def load_model(path: str) -> Any:
 def make_policy(spec: str, env: Any, seed: int = 0) -> Any:
     """``"smc"``, ``"idm"``, ``"pd"``, ``"mpc"``, ``"mpc_lag"``, ``"random"``, ``"oracle"``, a shipped
     ``"pretrained:NAME"`` or a path to a saved model (SB3's ``.zip``, RLlib's ``.rllib``), for
-    ``env``; any of them with ``"+safety"``
-    appended behind the safety filter (:class:`SafetyFilteredPolicy`)."""
+    ``env``; any of them with ``"+safety"`` appended behind the safety filter
+    (:func:`behind_filter`)."""
     spec = resolve(spec)
     if spec.endswith(SAFETY_SUFFIX):
         return behind_filter(make_policy(spec.removesuffix(SAFETY_SUFFIX), env, seed), env)

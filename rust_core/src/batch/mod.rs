@@ -189,6 +189,13 @@ impl Block {
         Self { cores, cars, cmds: vec![Command::default(); rows * WIDTH], agents, done: [false; WIDTH] }
     }
 
+    /// `tasks` (consecutive envs of one batch) in blocks of [`WIDTH`], the last one holding
+    /// what is left.
+    fn all(tasks: Vec<Task>) -> Vec<Self> {
+        let mut tasks = tasks.into_iter();
+        (0..tasks.len().div_ceil(WIDTH)).map(|_| Self::new(tasks.by_ref().take(WIDTH).collect())).collect()
+    }
+
     /// Env `e` as a task of its own.
     fn task(&self, e: usize) -> Task {
         let sim = match &self.cars {
@@ -307,9 +314,8 @@ impl Batch {
                 c.validate()?;
             }
         }
-        let mut tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::from_valid(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?.into_iter();
-        let blocks = (0..cfgs.len().div_ceil(WIDTH)).map(|_| Block::new(tasks.by_ref().take(WIDTH).collect())).collect();
-        Ok(Self { blocks, n: cfgs.len(), obs_len: layout.len(), rows: rows as usize, workers })
+        let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::from_valid(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
+        Ok(Self { blocks: Block::all(tasks), n: cfgs.len(), obs_len: layout.len(), rows: rows as usize, workers })
     }
 
     /// `n` copies of `task` (its state included), stepped on the caller's thread: e.g. the
@@ -318,8 +324,7 @@ impl Batch {
         if n == 0 {
             return Err(inconsistent("", "num_envs", "a batch needs at least one env"));
         }
-        let mut tasks = std::iter::repeat_n(task, n).cloned();
-        let blocks = (0..n.div_ceil(WIDTH)).map(|_| Block::new(tasks.by_ref().take(WIDTH).collect())).collect();
+        let blocks = Block::all(vec![task.clone(); n]);
         Ok(Self { blocks, n, obs_len: task.config().layout().len(), rows: task.len(), workers: Workers::Caller })
     }
 

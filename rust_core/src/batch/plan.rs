@@ -82,11 +82,6 @@ impl PlannerParams {
         }
         Ok(())
     }
-
-    /// Control steps rolled out per plan, at most (`samples x (horizon x hold + tail) x iterations`).
-    pub fn steps_per_plan(&self) -> usize {
-        self.samples * (self.horizon * self.hold + self.tail) * self.iterations
-    }
 }
 
 /// One env's planner: its copies of the env, the plan it keeps and the decision it holds.
@@ -102,7 +97,7 @@ pub struct Planner {
     left: usize,
     /// The env's time at the last call: a time that goes back is a new episode.
     last_time: f64,
-    /// The predicted return of the kept plan over its horizon.
+    /// The predicted return of the kept plan over its horizon and tail.
     value: f64,
 }
 
@@ -124,7 +119,8 @@ impl Planner {
         (self.left, self.last_time, self.value) = (0, f64::NEG_INFINITY, 0.0);
     }
 
-    /// The predicted return of the kept plan over its horizon (seconds of good driving).
+    /// The predicted return of the kept plan over its horizon and tail (seconds of good
+    /// driving).
     pub fn value(&self) -> f64 {
         self.value
     }

@@ -297,7 +297,7 @@ impl SafetyFilter {
 /// with the GIL released.
 #[pyclass(module = "carfollow._core")]
 pub(crate) struct Oracle {
-    params: PlannerParams,
+    /// One per env (at least one), all with the same parameters.
     planners: Vec<Planner>,
 }
 
@@ -317,16 +317,16 @@ impl Oracle {
     fn new(num_envs: usize, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let params: PlannerParams = section(params, "oracle")?;
         let planners = (0..num_envs.max(1)).map(|_| Planner::new(params)).collect::<crate::error::Result<Vec<_>>>().py()?;
-        Ok(Self { params, planners })
+        Ok(Self { planners })
     }
 
     /// The effective parameters.
     #[getter]
     fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        super::to_python(py, &self.params)
+        super::to_python(py, self.planners[0].params())
     }
 
-    /// The predicted return of each env's kept plan over its horizon.
+    /// The predicted return of each env's kept plan over its horizon and tail.
     #[getter]
     fn values(&self) -> Vec<f64> {
         self.planners.iter().map(Planner::value).collect()
