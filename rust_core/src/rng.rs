@@ -26,6 +26,16 @@ pub fn stream(seed: u64, salt: u64) -> u64 {
     mix(seed ^ salt)
 }
 
+/// Two independent standard normal draws (Box-Muller) that are a function of `key` alone: for
+/// streams that keep no state.
+pub fn normal_pair(key: u64) -> (f64, f64) {
+    let bits = |k: u64| (k >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    let (u, v) = (1.0 - bits(mix(key)), bits(mix(key ^ 0xD1B5_4A32_D192_ED03)));
+    let (s, c) = (std::f64::consts::TAU * v).sin_cos();
+    let r = (-2.0 * u.ln()).sqrt();
+    (r * c, r * s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

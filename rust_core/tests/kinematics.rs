@@ -99,3 +99,35 @@ fn the_printed_a1_sign_is_caught() {
     let printed = so.a1 - (p.lr - z.dxr) * m.rl_dot + z.dxr * m.rl_dot;
     assert!((so.a1 - printed).abs() > 1.0);
 }
+
+#[test]
+fn a_point_is_located_on_the_road_whatever_the_curves_between_it_and_the_leader() {
+    // Points a known offset off the right lane's centre line (as `road_centre` integrates it
+    // forward from the start) are found at that offset and station from the leader as the
+    // simulation advances it, hundreds of metres ahead through curves and lane changes, from a
+    // guess metres off.
+    use carfollow_core::leader::random::RandomScenarioParams;
+    use carfollow_core::leader::{LeaderModel, Scenario, ScenarioName};
+    use carfollow_core::road::RoadParams;
+    let mut turned = 0.0f64;
+    for seed in 0..6 {
+        let sc = Scenario::build(ScenarioName::Random, &VehicleParams::default(), &RoadParams::default(), &RandomScenarioParams::default(), seed).unwrap();
+        let LeaderModel::Scripted(path) = &sc.leader else { panic!("a scripted leader") };
+        let (mut leader, mut h, mut t) = (sc.leader_start, path.heading.at(0.0), 0.0);
+        while leader.s < 1200.0 {
+            (leader, h, _) = path.advance(t, 0.01, &leader, &h);
+            t += 0.01;
+        }
+        let centre = path.road_centre(&sc.leader_start, sc.leader_lateral, 0.0, leader.s, 0.5);
+        let road = h.psi - h.psi_lane;
+        for (k, offset) in [(1500usize, 2.0), (1800, -1.0), (2100, 4.5), (2390, 0.3)] {
+            let [x, y, heading] = centre[k];
+            turned = turned.max((heading - road).abs());
+            let point = (x - offset * heading.sin(), y + offset * heading.cos());
+            let (got, station, along) = path.locate(&leader, sc.leader_lateral, point, k as f64 * 0.5 + 7.0);
+            let want = k as f64 * 0.5;
+            assert!((got - offset).abs() < 1e-3 && (station - want).abs() < 1e-3 && (along - heading).abs() < 1e-6, "seed {seed} at {want} m: {got} m across at {station} m, {along} rad");
+        }
+    }
+    assert!(turned > 0.05, "the road must turn between the points and the leader: {turned}");
+}

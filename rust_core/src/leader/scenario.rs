@@ -113,6 +113,20 @@ pub struct Scenario {
 }
 
 impl Scenario {
+    /// The road's curvature at station `s` along a scripted leader's road [1/m] (left turns
+    /// positive; the lane changes' part of the path excluded), by a central difference over a
+    /// metre; 0 for recorded leaders (their files' lanes are straight; a corridor's is not
+    /// known).
+    pub fn road_curvature(&self, s: f64) -> f64 {
+        match &self.leader {
+            LeaderModel::Scripted(p) => {
+                let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = p.heading.at(s); h.psi - h.psi_lane };
+                road(s + 0.5) - road(s - 0.5)
+            }
+            LeaderModel::Recorded(_) => 0.0,
+        }
+    }
+
     /// The road from `behind` metres behind the leader to `ahead` metres ahead of it, for a
     /// leader that has travelled `s` metres (on `road`'s lanes for scripted leaders); from the
     /// scenario's own geometry, whatever was drawn before.

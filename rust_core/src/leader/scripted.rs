@@ -554,6 +554,48 @@ impl LeaderPath {
         }
         out
     }
+
+    /// Where `point` is on the road of a leader now at `leader`, which started `lateral` metres
+    /// across the road: its offset across the road from the right lane's centre, the station of
+    /// its foot on that centre line and the road's heading there, `(offset, station, heading)`.
+    /// The centre line is integrated back from the leader by Simpson's rule in distance (as
+    /// [`LeaderPath::road_centre`] integrates it forward), from `guess`, and the station moved
+    /// along it until `point` lies on the road's normal there. Exact to the integration's
+    /// accuracy (below a millimetre) whatever the curves between them.
+    pub fn locate(&self, leader: &LeaderState, lateral: f64, point: (f64, f64), guess: f64) -> (f64, f64, f64) {
+        // The leader's heading, its lane part's sine and the road's heading at `s` (straight
+        // along X before the start).
+        let at = |s: f64| if s <= 0.0 { (1.0, 0.0, 0.0, 0.0) } else { let h = self.heading.at(s); (h.cos, h.sin, h.sin_lane, h.psi - h.psi_lane) };
+        // The leader's path point and lane offset at `s1` from those at `s0` (intervals of at
+        // most 8 m: the profiles' steps and knots are tens of metres long).
+        let walk = |(x, y, lane): (f64, f64, f64), s0: f64, s1: f64| {
+            let n = ((s1 - s0).abs() / 8.0).ceil().max(1.0);
+            let ds = (s1 - s0) / n;
+            let (mut x, mut y, mut lane, mut h0) = (x, y, lane, at(s0));
+            for k in 0..n as usize {
+                let a = s0 + k as f64 * ds;
+                let (hm, h1) = (at(a + 0.5 * ds), at(a + ds));
+                x += ds / 6.0 * (h0.0 + 4.0 * hm.0 + h1.0);
+                y += ds / 6.0 * (h0.1 + 4.0 * hm.1 + h1.1);
+                lane += ds / 6.0 * (h0.2 + 4.0 * hm.2 + h1.2);
+                h0 = h1;
+            }
+            (x, y, lane)
+        };
+        let (mut s, mut path) = (guess, walk((leader.x, leader.y, leader.lane_offset), leader.s, guess));
+        let mut k = 0;
+        loop {
+            let road = at(s).3;
+            let (sin, cos) = road.sin_cos();
+            let off = lateral + path.2;
+            let (dx, dy) = (point.0 - path.0 - off * sin, point.1 - path.1 + off * cos);
+            let along = dx * cos + dy * sin;
+            if along.abs() < 1e-9 || k == 4 {
+                return (-dx * sin + dy * cos, s, road);
+            }
+            (path, s, k) = (walk(path, s, s + along), s + along, k + 1);
+        }
+    }
 }
 
 #[cfg(test)]

@@ -2,8 +2,9 @@
 //! Table 1, with noise, sample rates, delays and dropout: [`sensors`]), the sliding-mode observers
 //! that estimate what is not measured (sec. III, [`observer`]), and in a CACC platoon the V2V link
 //! that brings the predecessor's acceleration ([`v2v`]); with several cars ahead, which one they
-//! track ([`target`]).
+//! track ([`target`]); and a lane camera for the safety filter's lane barrier ([`lane`]).
 
+pub mod lane;
 pub mod observer;
 pub mod sensors;
 pub mod target;

@@ -3,6 +3,7 @@
 //! the sim holds one env or a lane group of a batch.
 
 use crate::control::smc::ControllerInput;
+use crate::leader::scripted::LeaderPath;
 use crate::leader::{LeaderKinematics, LeaderModel, LeaderState, Scenario};
 use crate::model::lanes::Real;
 use crate::model::pose::Pose;
@@ -20,7 +21,49 @@ pub struct Lane<'a, L: Real> {
     pub(super) j: usize,
 }
 
+/// A point `me` at station `behind` across a scripted leader's road, from a point `ahead` at
+/// `station` whose offset across it is `lateral`, at the road's heading at their midpoint's
+/// station (exact on straight roads whatever the cars' headings, to the chord's second order
+/// on curves): the offset and the road's heading at `behind`.
+fn along_road(path: &LeaderPath, (ahead, lateral, station): ((f64, f64), f64, f64), (me, behind): ((f64, f64), f64)) -> (f64, f64) {
+    let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = path.heading.at(s); h.psi - h.psi_lane };
+    let (sin, cos) = road(0.5 * (behind + station)).sin_cos();
+    (lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos, road(behind))
+}
+
+/// Where a follower is on the road, as a lane camera sees it ([`Lane::road_position`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadPosition {
+    /// The front axle across the road, in [`Truth::road_lateral`]'s reference [m].
+    pub lateral: f64,
+    /// The road's heading there [rad].
+    pub heading: f64,
+    /// The road's curvature there [1/m] (0 on recorded leaders' roads).
+    pub curvature: f64,
+}
+
 impl<'a, L: Real> Lane<'a, L> {
+    /// Follower `i`'s position on the road, from the env's truths `t` (every follower's, in
+    /// order): behind a scripted leader its front axle located on the road's centre line
+    /// ([`LeaderPath::locate`]), exact where [`Truth::road_lateral`] is to first order (the
+    /// pair, which keeps that for the benchmark's `off_road`) or to the chord's second order;
+    /// a recorded leader's as [`Truth::road_lateral`] has it.
+    pub fn road_position(&self, t: &[Truth], i: usize) -> RoadPosition {
+        let env = self.env();
+        let LeaderModel::Scripted(path) = &env.scenario.leader else {
+            return RoadPosition { lateral: t[i].road_lateral, heading: t[i].road_heading, curvature: 0.0 };
+        };
+        // The first guess of the station steps back from the leader's by each car's `dxr`, as
+        // in `truths`.
+        let guess = t[0].leader.s - env.p.leader.lr + t[0].rel.dxr;
+        let guess = (1..=i).fold(guess, |s, k| s + t[k].rel.dxr - (env.models[k - 1].params.lf + env.models[k - 1].params.lr));
+        let (f, lf) = (&t[i].follower, env.models[i].params.lf);
+        let me = (f.x + lf * f.psi.cos(), f.y + lf * f.psi.sin());
+        let leader = self.leader();
+        let (lateral, station, heading) = path.locate(&leader, env.scenario.leader_lateral, me, guess);
+        RoadPosition { lateral, heading, curvature: self.scenario().road_curvature(station) }
+    }
+
     /// The env's own parts.
     fn env(&self) -> &'a Env {
         &self.sim.envs[self.j]
@@ -228,7 +271,6 @@ impl<'a, L: Real> Lane<'a, L> {
                 // to the chord's second order on curves); the stations step back by each car's
                 // `dxr`.
                 LeaderModel::Scripted(path) => {
-                    let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = path.heading.at(s); h.psi - h.psi_lane };
                     let (behind, ahead, ahead_lateral) = if i == 0 {
                         station = l.s;
                         (l.s - env.p.leader.lr + rel.dxr, (l.x, l.y), env.scenario.leader_lateral + l.lane_offset)
@@ -236,12 +278,11 @@ impl<'a, L: Real> Lane<'a, L> {
                         let q = &env.models[i - 1].params;
                         (station - (q.lf + q.lr) + rel.dxr, front, out[i - 1].road_lateral)
                     };
-                    let (sin, cos) = road(0.5 * (behind + station)).sin_cos();
                     let me = (f.x + p.lf * trig.1, f.y + p.lf * trig.0);
-                    let lateral = ahead_lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos;
+                    let (lateral, heading) = along_road(path, (ahead, ahead_lateral, station), (me, behind));
                     station = behind;
                     front = me;
-                    (lateral, ahead_lateral, road(behind))
+                    (lateral, ahead_lateral, heading)
                 }
                 LeaderModel::Recorded(r) => {
                     let (sin, cos) = trig;
