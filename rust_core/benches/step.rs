@@ -11,7 +11,7 @@
 use std::hint::black_box;
 
 use carfollow_core::batch::{Batch, BatchBuffers};
-use carfollow_core::control::safety::SafetyParams;
+use carfollow_core::control::safety::{LaneBarrier, SafetyParams};
 use carfollow_core::leader::ScenarioName;
 use carfollow_core::model::actuator::ActuatorParams;
 use carfollow_core::sensing::sensors::Channel;
@@ -65,7 +65,17 @@ fn variants() -> Vec<(&'static str, Config)> {
         ("task_step_cut_in", Config { scenario: ScenarioName::CutIn, ..Default::default() }),
         // The safety filter on the agent's command inside the step.
         ("task_step_safety", Config { safety: Some(SafetyParams::default()), ..cfg() }),
+        // Both barriers, the lane camera's reading located on the road every step; and the
+        // episode refereed on that exact position, located once more.
+        ("task_step_lane_barrier", lane_barrier(false)),
+        ("task_step_lane_barrier_exact_road", lane_barrier(true)),
     ]
+}
+
+fn lane_barrier(exact_road: bool) -> Config {
+    let mut c = Config { safety: Some(SafetyParams { lane: Some(LaneBarrier::default()), ..Default::default() }), ..cfg() };
+    c.termination.exact_road = exact_road;
+    c
 }
 
 fn single(c: &mut Criterion) {

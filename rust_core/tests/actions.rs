@@ -175,7 +175,7 @@ fn the_safety_filter_in_the_step_is_the_filter_applied_by_hand() {
     let full = [1.0, 0.0];
     let mut acted = 0;
     for k in 0..8000 {
-        let f = filter.filter(&by_hand.input().meas, action_to_command(full, &plain.vehicle));
+        let f = filter.filter(&by_hand.input().meas, None, action_to_command(full, &plain.vehicle));
         let a = if f.active { command_to_action(f.command, &plain.vehicle) } else { full };
         let o1 = by_hand.step(a).unwrap();
         let o2 = inside.step(full).unwrap();
@@ -207,4 +207,64 @@ fn the_safety_filter_needs_an_agent_and_valid_parameters() {
     cfg.platoon.agent_index = Some(0);
     let e = Task::new(&cfg, 0).unwrap_err().to_string();
     assert!(e.contains("platoon.agent_index") && e.contains("safety filter"), "{e}");
+}
+
+#[test]
+fn the_lane_barrier_keeps_a_car_steering_hard_left_on_the_road() {
+    // Full drive with the steering held at full left, behind both barriers: without the lane
+    // barrier it leaves the road within seconds; with it, it keeps its margin to the left edge
+    // (to a tenth of it) on held-out random episodes and the lane change, and never collides.
+    use carfollow_core::control::safety::{LaneBarrier, SafetyParams};
+    let hard_left = [1.0, 1.0];
+    let run = |cfg: &Config, seed: u64| {
+        let mut task = Task::new(cfg, seed).unwrap();
+        let (mut worst, mut acted) = (f64::INFINITY, 0);
+        loop {
+            let o = task.step(hard_left).unwrap();
+            // Measured on the exact position (the lane camera's, without noise).
+            let mut truth = [carfollow_core::sim::Truth::default()];
+            task.sim().truths(&mut truth);
+            worst = worst.min(task.sim().scenario().edges.1 - task.sim().env().road_position(&truth, 0).lateral);
+            acted += usize::from(info(&task, "filter_active") == 1.0);
+            if o.terminated || o.truncated {
+                return (o.reason, worst, acted);
+            }
+        }
+    };
+    for (scenario, seed) in [(ScenarioName::Random, 10_000), (ScenarioName::Random, 10_001), (ScenarioName::Random, 10_002), (ScenarioName::LaneChange, 0)] {
+        let plain = Config { scenario, safety: Some(SafetyParams::default()), ..Default::default() };
+        assert_eq!(run(&plain, seed).0, Some(TerminationReason::OffRoad), "{scenario:?}");
+        let lane = Some(LaneBarrier::default());
+        let mut safe = Config { safety: Some(SafetyParams { lane, ..Default::default() }), ..plain };
+        // Refereed on the exact position: the default's first-order one can end it off_road
+        // where the leader changes lanes at a long gap, the car still on the road.
+        safe.termination.exact_road = true;
+        let (reason, worst, acted) = run(&safe, seed);
+        assert!(reason.is_none(), "{scenario:?} {seed}: {reason:?}");
+        assert!(worst > 0.9, "{scenario:?} {seed}: {worst} m from the left edge");
+        assert!(acted > 100, "{acted}");
+    }
+}
+
+#[test]
+fn the_exact_road_position_is_the_front_axle_on_the_straight_lane_change() {
+    // The paper's lane change is on a straight road along X, the right lane's centre at Y = 0:
+    // with `termination.exact_road` the pair's position across the road is its front axle's Y
+    // while the leader changes lanes too; the default's first-order one is metres off then.
+    let mut cfg = Config { scenario: ScenarioName::LaneChange, ..Default::default() };
+    cfg.termination.exact_road = true;
+    let (mut exact, mut first_order) = (Task::new(&cfg, 0).unwrap(), Task::new(&Config { scenario: ScenarioName::LaneChange, ..Default::default() }, 0).unwrap());
+    let (lf, mut worst, mut off) = (cfg.vehicle.lf, 0.0f64, 0.0f64);
+    for _ in 0..2000 {
+        let (a, b) = (exact.step([0.3, 0.0]).unwrap(), first_order.step([0.3, 0.0]).unwrap());
+        assert_eq!(a.reward, b.reward, "only the road's geometry differs");
+        let front = info(&exact, "y_follower") + lf * info(&exact, "heading_follower").sin();
+        worst = worst.max((info(&exact, "road_lateral") - front).abs());
+        off = off.max((info(&first_order, "road_lateral") - front).abs());
+        assert_eq!(info(&exact, "road_heading"), 0.0);
+        if a.terminated || a.truncated {
+            break;
+        }
+    }
+    assert!(worst < 1e-9 && off > 0.5, "exact {worst}, first order {off}");
 }

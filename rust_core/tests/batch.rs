@@ -213,10 +213,14 @@ fn protocol_scenarios_switch_targets_in_simd_lanes_like_single_envs() {
 fn the_safety_filter_in_the_step_batches_like_single_envs() {
     // The filter acts inside the step, lane by lane, on each env's held sensors; with barriers
     // wide enough that it acts in most steps (and a residual under it in some envs).
-    use carfollow_core::control::safety::SafetyParams;
+    use carfollow_core::control::safety::{LaneBarrier, SafetyParams};
+    use carfollow_core::sensing::lane::LaneCamera;
     let with = |c: &Config, i: usize| {
         let mut c = c.clone();
-        c.safety = Some(SafetyParams { min_gap: [2.0, 30.0, 60.0][i % 3], lag: 0.2, ..Default::default() });
+        // Every third with the lane barrier, its camera noisy in one of two.
+        let camera = LaneCamera { offset_noise: 0.2 * (i % 2) as f64, heading_noise: 0.01 };
+        let lane = (i % 3 == 2).then_some(LaneBarrier { margin: 2.5, gain: 2.0, camera });
+        c.safety = Some(SafetyParams { min_gap: [2.0, 30.0, 60.0][i % 3], lag: 0.2, lane, ..Default::default() });
         if i % 2 == 1 {
             c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.4 });
         }

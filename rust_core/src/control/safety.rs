@@ -13,11 +13,28 @@
 //! CBF-QP `min (a − a_nom)²` under that one linear constraint has the closed form
 //! `a = min(a_nom, bound)`, kept at or above `−b` (no harder braking than the road gives); at
 //! standstill without lag the bound does not involve `a` and the command passes.
+//!
+//! Lane barrier (`safety.lane`, off by default): `h_r = y − (right + margin)` and
+//! `h_l = (left − margin) − y` on the front axle's offset `y` across the road, read by the lane
+//! camera ([`crate::sensing::lane`]) with the road's drivable edges. Steering reaches `y` through
+//! the lateral dynamics, two integrations away (relative degree two), so each is a second-order
+//! barrier (an exponential CBF, Nguyen & Sreenath, ACC 2016): `h'' + 2k h' + k² h ≥ 0`, both
+//! poles at `−k` (`gain`). With `e` the heading relative to the road, `w = vy + lf r` the front
+//! axle's lateral speed, `u = vx cos e − w sin e` its speed along the road and `κ` the road's
+//! curvature (so `e' = r − κ u`, to first order in `κ y`), `y' = vx sin e + w cos e` and
+//! `y'' = A + B δ` with `A = vx' sin e + u (r − κ u) + (f1 + lf f2) cos e` and
+//! `B = (g1 + lf g2) cos e`, from the believed car's linear-tire model (eq. (4)). The two
+//! conditions bound the steering to an interval `[lo, hi]` (non-empty while the road is wider
+//! than two margins), and the CBF-QP `min (δ − δ_nom)²` is the projection onto it, then the
+//! car's steering limits. It assumes the steering acts at once (no steering lag), the curvature
+//! constant over the next instants and the tires linear; a lag, the curvature's changes and the
+//! tires' saturation are what `margin` must absorb.
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Interval, Result, check};
+use crate::error::{Interval, Result, check, join};
 use crate::model::vehicle::{Command, VehicleModel, VehicleParams};
+use crate::sensing::lane::{LaneCamera, LaneReading};
 use crate::sensing::sensors::Measurement;
 
 /// Gravity [m/s^2].
@@ -39,11 +56,63 @@ pub struct SafetyParams {
     pub lag: f64,
     /// Class-K gain `γ` of the barrier condition [1/s]: how fast `h` may shrink towards 0.
     pub gamma: f64,
+    /// The lane barrier on the steering (none by default).
+    pub lane: Option<LaneBarrier>,
 }
 
 impl Default for SafetyParams {
     fn default() -> Self {
-        Self { min_gap: 2.0, brake_max: 6.0, leader_brake_max: 6.0, friction: 1.0, lag: 0.0, gamma: 1.0 }
+        Self { min_gap: 2.0, brake_max: 6.0, leader_brake_max: 6.0, friction: 1.0, lag: 0.0, gamma: 1.0, lane: None }
+    }
+}
+
+/// The lane barrier (`safety.lane.*`): the front axle kept `margin` inside the road's drivable
+/// edges, from the lane camera's readings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LaneBarrier {
+    /// How far inside the drivable edges the front axle stays [m] (half a car's width: its
+    /// body stays on the road).
+    pub margin: f64,
+    /// The barrier's two poles, `−gain` [1/s]: how fast the car may approach an edge.
+    pub gain: f64,
+    /// The lane camera's noise.
+    pub camera: LaneCamera,
+}
+
+impl Default for LaneBarrier {
+    fn default() -> Self {
+        Self { margin: 1.0, gain: 1.0, camera: LaneCamera::default() }
+    }
+}
+
+impl LaneBarrier {
+    /// Checks the fields (`p` their section's name).
+    pub fn validate(&self, p: &str) -> Result<()> {
+        check(p, "margin", self.margin, Interval::closed(0.0, 5.0))?;
+        check(p, "gain", self.gain, Interval::open_closed(0.0, 20.0))?;
+        self.camera.validate(&join(p, "camera"))
+    }
+
+    /// The barriers `(h_r, h_l)` [m] at the reading `lane`.
+    pub fn barriers(&self, lane: &LaneReading) -> (f64, f64) {
+        (lane.offset - (lane.edges.0 + self.margin), (lane.edges.1 - self.margin) - lane.offset)
+    }
+
+    /// The steering interval `[lo, hi]` [rad] the two conditions allow, given `y'' = a + b δ`
+    /// and the rate `ydot` across the road; `None` where steering does not reach `y''` (at
+    /// standstill, or heading across the road). Where the road is narrower than two margins
+    /// it steers for the middle.
+    pub fn steering_bounds(&self, lane: &LaneReading, ydot: f64, a: f64, b: f64) -> Option<(f64, f64)> {
+        if b.abs() < 1e-9 {
+            return None;
+        }
+        let ((hr, hl), k) = (self.barriers(lane), self.gain);
+        // y'' >= -2k y' - k² h_r (right) and y'' <= -2k y' + k² h_l (left).
+        let (lo, hi) = (-2.0 * k * ydot - k * k * hr, -2.0 * k * ydot + k * k * hl);
+        let (lo, hi) = if lo <= hi { (lo, hi) } else { (0.5 * (lo + hi), 0.5 * (lo + hi)) };
+        let (lo, hi) = ((lo - a) / b, (hi - a) / b);
+        Some(if b > 0.0 { (lo, hi) } else { (hi, lo) })
     }
 }
 
@@ -55,7 +124,8 @@ impl SafetyParams {
         check(p, "leader_brake_max", self.leader_brake_max, Interval::open_closed(0.0, 20.0))?;
         check(p, "friction", self.friction, Interval::open_closed(0.0, 2.0))?;
         check(p, "lag", self.lag, Interval::closed(0.0, 5.0))?;
-        check(p, "gamma", self.gamma, Interval::open_closed(0.0, 100.0))
+        check(p, "gamma", self.gamma, Interval::open_closed(0.0, 100.0))?;
+        self.lane.as_ref().map_or(Ok(()), |l| l.validate(&join(p, "lane")))
     }
 
     /// The follower's and the leader's braking the barrier assumes [m/s^2].
@@ -110,8 +180,36 @@ impl SafetyFilter {
     }
 
     /// `cmd` with its torque lowered, if need be, to the barrier's bound, from the sensors `m`
-    /// (gap, both speeds). The steering passes unchanged.
-    pub fn filter(&self, m: &Measurement, cmd: Command) -> Filtered {
+    /// (gap, both speeds); with the lane barrier, its steering kept to the lane barrier's
+    /// interval from the lane camera's reading `lane` (without either, the steering passes).
+    pub fn filter(&self, m: &Measurement, lane: Option<&LaneReading>, cmd: Command) -> Filtered {
+        let f = self.filter_torque(m, cmd);
+        match (self.params.lane, lane) {
+            (Some(barrier), Some(lane)) => self.filter_steering(&barrier, m, lane, f),
+            _ => f,
+        }
+    }
+
+    /// The lane barrier on the steering of `f` (its torque filtered already).
+    fn filter_steering(&self, barrier: &LaneBarrier, m: &Measurement, lane: &LaneReading, f: Filtered) -> Filtered {
+        let p = &self.model.params;
+        let (vx, r, (se, ce)) = (m.vxs, m.rs, lane.heading.sin_cos());
+        let can = self.model.canonical(vx, m.vys, r);
+        let w = m.vys + p.lf * r;
+        let along = vx * ce - w * se; // the front axle's speed along the road
+        let accel = can.f0 + can.g0 * f.command.torque;
+        let a = accel * se + along * (r - lane.curvature * along) + (can.f1 + p.lf * can.f2) * ce;
+        let b = (can.g1 + p.lf * can.g2) * ce;
+        let Some((lo, hi)) = barrier.steering_bounds(lane, vx * se + w * ce, a, b) else { return f };
+        let steering = f.command.steering.max(lo).min(hi).clamp(-p.steering_max, p.steering_max);
+        if steering == f.command.steering {
+            return f;
+        }
+        Filtered { command: Command { steering, ..f.command }, active: true, ..f }
+    }
+
+    /// The gap barrier on the torque of `cmd`.
+    fn filter_torque(&self, m: &Measurement, cmd: Command) -> Filtered {
         let p = &self.model.params;
         let (gap, vf, vl) = (-m.dxr, m.vxs, m.vxl);
         let can = self.model.canonical(vf, m.vys, m.rs);
@@ -151,13 +249,13 @@ mod tests {
         let v = VehicleParams::default();
         let f = SafetyFilter::new(SafetyParams::default(), &v).unwrap();
         let full = Command { torque: v.torque_max, steering: 0.05 };
-        let far = f.filter(&meas(150.0, 20.0, 20.0), full);
+        let far = f.filter(&meas(150.0, 20.0, 20.0), None, full);
         assert!(!far.active && far.command == full);
-        let near = f.filter(&meas(15.0, 10.0, 20.0), full);
+        let near = f.filter(&meas(15.0, 10.0, 20.0), None, full);
         assert!(near.active && near.command.torque < 0.0 && near.command.steering == 0.05, "{near:?}");
         // A command already below the bound is left alone.
         let brake = Command { torque: v.torque_min, steering: 0.0 };
-        assert!(!f.filter(&meas(15.0, 10.0, 20.0), brake).active);
+        assert!(!f.filter(&meas(15.0, 10.0, 20.0), None, brake).active);
     }
 
     #[test]

@@ -247,6 +247,10 @@ impl SafetyFilter {
     fn new(config: Option<&Bound<'_, PyAny>>, params: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let cfg = valid_config_from(config)?;
         let params: SafetyParams = section(params, "safety")?;
+        if params.lane.is_some() {
+            let why = "the lane barrier reads the lane camera inside the step: pass safety={'lane': {...}} to the env instead";
+            return Err(errors::to_py(crate::error::inconsistent("safety", "lane", why)));
+        }
         let filter = crate::control::safety::SafetyFilter::new(params, &cfg.controller_vehicle()).py()?;
         Ok(Self { cfg, filter })
     }
@@ -283,7 +287,7 @@ impl SafetyFilter {
                 }
             }
             let m = observation::decode_measurement(&o[i * d..(i + 1) * d], self.cfg.observation).py()?;
-            let f = self.filter.filter(&m, action_to_command(action, &self.cfg.vehicle));
+            let f = self.filter.filter(&m, None, action_to_command(action, &self.cfg.vehicle));
             let back = command_to_action(f.command, &self.cfg.vehicle);
             (out[2 * i], out[2 * i + 1]) = (back[0] as f32, back[1] as f32);
             (active[i], barrier[i]) = (f.active, f.barrier);

@@ -14,6 +14,7 @@ pub mod record;
 pub mod reward;
 pub mod termination;
 
+use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
@@ -27,6 +28,7 @@ use crate::leader::recorded::TrajectorySet;
 use crate::leader::{LeaderModel, Scenario};
 use crate::model::lanes::Real;
 use crate::model::vehicle::{Command, VehicleParams, VehicleState};
+use crate::sensing::lane::{LaneCamera, LaneReading};
 use crate::sensing::sensors::Measurement;
 use crate::road::RoadOutline;
 use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, line_up};
@@ -572,7 +574,8 @@ impl TaskCore {
                     };
                     match self.filters.get(i) {
                         Some(Some(filter)) => {
-                            let (action, did) = Self::filtered(filter, &sim.input(i).meas, plan.action, &nominal);
+                            let lane = filter.params().lane.map(|b| self.lane_reading(&b.camera, sim, i));
+                            let (action, did) = Self::filtered(filter, &sim.input(i).meas, lane.as_ref(), plan.action, &nominal);
                             self.filtered[i] = did;
                             Plan { action, ..plan }
                         }
@@ -589,8 +592,8 @@ impl TaskCore {
     /// filter acts (the command the car gets, and the last action the agent observes), and what
     /// it did, `[active, correction]`. Out of line: the default path holds no trace of it.
     #[inline(never)]
-    fn filtered(filter: &SafetyFilter, meas: &Measurement, action: [f64; 2], nominal: &VehicleParams) -> ([f64; 2], [f64; 2]) {
-        let f = filter.filter(meas, action_to_command(action, nominal));
+    fn filtered(filter: &SafetyFilter, meas: &Measurement, lane: Option<&LaneReading>, action: [f64; 2], nominal: &VehicleParams) -> ([f64; 2], [f64; 2]) {
+        let f = filter.filter(meas, lane, action_to_command(action, nominal));
         if !f.active {
             return (action, [0.0; 2]);
         }
@@ -598,12 +601,33 @@ impl TaskCore {
         (filtered, [1.0, filtered[0] - action[0]])
     }
 
+    /// Follower `i`'s lane camera reading now, in `sim`.
+    fn lane_reading<L: Real>(&self, camera: &LaneCamera, sim: Lane<'_, L>, i: usize) -> LaneReading {
+        let (t, road) = (&self.truth[i], sim.road_position(&self.truth, i));
+        let heading = (t.follower.psi - road.heading + PI).rem_euclid(TAU) - PI;
+        let truth = LaneReading { offset: road.lateral, heading, curvature: road.curvature, edges: sim.scenario().edges };
+        camera.read(truth, LaneCamera::key(noise_seed(self.st.seed), t.t, i))
+    }
+
     /// After `sim` stepped on the planned commands: the truths, the autopilots'
     /// trails, and every follower's jerk, steering rate, termination and reward.
     pub(crate) fn finish_step<L: Real>(&mut self, sim: Lane<'_, L>) -> StepOutcome {
         sim.truths(&mut self.truth);
+        if self.cfg.termination.exact_road {
+            self.exact_road(sim);
+        }
         self.follow_trails(sim);
         self.score(sim)
+    }
+
+    /// `termination.exact_road`: the truths' road geometry from [`Lane::road_position`].
+    #[cold]
+    #[inline(never)]
+    fn exact_road<L: Real>(&mut self, sim: Lane<'_, L>) {
+        for i in 0..self.truth.len() {
+            let road = sim.road_position(&self.truth, i);
+            (self.truth[i].road_lateral, self.truth[i].road_heading) = (road.lateral, road.heading);
+        }
     }
 
     /// The autopilots' trails record where the car in front of each went.

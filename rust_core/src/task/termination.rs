@@ -52,11 +52,18 @@ pub struct TerminationParams {
     pub max_gap: f64,
     /// Largest relative heading before the follower counts as spun out [rad].
     pub max_relative_heading: f64,
+    /// Whether `off_road` (and the reported `road_lateral`, `road_heading`) takes the pair's
+    /// exact position across the road ([`crate::sim::Lane::road_position`]). Off by default, as
+    /// in the benchmark's suite v1: there the pair's position is the leader's plus `dyr`, off by
+    /// `gap psi_lane` while the leader changes lanes (metres at a long gap), which can end an
+    /// episode `off_road` that never left the road.
+    #[serde(deserialize_with = "crate::error::strict_bool")]
+    pub exact_road: bool,
 }
 
 impl Default for TerminationParams {
     fn default() -> Self {
-        Self { collision_gap: 0.0, max_gap: 250.0, max_relative_heading: std::f64::consts::FRAC_PI_2 }
+        Self { collision_gap: 0.0, max_gap: 250.0, max_relative_heading: std::f64::consts::FRAC_PI_2, exact_road: false }
     }
 }
 
