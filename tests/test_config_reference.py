@@ -80,7 +80,7 @@ def test_a_value_beyond_each_stated_end_is_refused_naming_the_field(
         cfg = copy.deepcopy(base)
         node = cfg
         for key in path[:-1]:
-            node = node[key]
+            node = node.setdefault(key, {}) if node.get(key) is None else node[key]  # optional sub-sections
         node[path[-1]] = value
         return cfg
 

@@ -137,3 +137,69 @@ def test_bad_safety_sections_are_refused() -> None:
         gym.make("carfollow/Random-v0", safety={"gama": 1.0})
     with pytest.raises(carfollow.ConfigError, match=r"platoon\.agent_index.*safety filter"):
         gym.make("carfollow/Random-v0", safety={}, platoon={"followers": 3, "agent_index": 0})
+
+
+# -- the lane barrier (`safety.lane`) ---------------------------------------------------------
+
+
+def _play(env: gym.Env[Any, Any], seed: int, full_drive: bool) -> str | None:
+    """Uniform random actions from the action space (seeded), or full drive with uniform random
+    steering; the end."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    while True:
+        action = env.action_space.sample()
+        if full_drive:
+            action[0] = 1.0
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            return info["termination_reason"]
+
+
+def test_random_policies_with_both_barriers_never_collide_nor_leave_the_road() -> None:
+    # Refereed on the exact position across the road (`termination.exact_road`): the default's
+    # first-order one can call a car off the road where the leader changes lanes at a long gap.
+    exact = {"exact_road": True}
+    for full_drive in (False, True):
+        gap_only = [_play(gym.make(e, safety={}, termination=exact), s, full_drive) for e, s in EPISODES]
+        # Random actions leave the road in 4 of the 7, full drive with random steering in all.
+        assert gap_only.count("off_road") >= (len(EPISODES) if full_drive else 4), gap_only
+        for env_id, seed in EPISODES:
+            env = gym.make(env_id, safety={"lane": {}}, termination=exact)
+            reason = _play(env, seed, full_drive)
+            # Random torque averages to coasting: the leader may be lost, never hit or left.
+            assert reason in (None, "lost_leader") and (reason is None or not full_drive), (env_id, seed, reason)
+
+
+def test_the_lane_barrier_changes_only_the_steering_and_runs_in_the_batch() -> None:
+    seeds = list(range(10000, 10008))
+    vec = carfollow.CarFollowVectorEnv(
+        len(seeds), scenario="random", safety={"lane": {"camera": {"offset_noise": 0.1}}}
+    )
+    vec.reset(seed=seeds)
+    hard_left = np.tile(np.array([0.5, 1.0], np.float32), (len(seeds), 1))
+    steered = []
+    for _ in range(300):
+        _, _, terminated, _, info = vec.step(hard_left)
+        assert not terminated.any(), info["termination_reason"]
+        assert np.all(info["filter_correction"] <= 0.0)
+        steered.append(info["steering"])
+    # The barrier steers back from the left edge well before full lock holds the car there.
+    assert np.max(steered[-1]) < 0.05 and info["filter_active"].all()
+    one = gym.make("carfollow/Random-v0", safety={"lane": {"camera": {"offset_noise": 0.1}}})
+    one.reset(seed=seeds[3])
+    for _ in range(300):
+        _, _, _, _, single = one.step(hard_left[0])
+    assert single["steering"] == info["steering"][3] and single["road_lateral"] == info["road_lateral"][3]
+
+
+def test_bad_lane_barrier_sections_are_refused() -> None:
+    with pytest.raises(carfollow.ConfigError, match=r"safety\.lane\.margin = -1 is out of range; allowed: \[0, 5\]"):
+        gym.make("carfollow/Random-v0", safety={"lane": {"margin": -1.0}})
+    with pytest.raises(carfollow.ConfigError, match=r"safety\.lane\.camera\.offset_noise"):
+        gym.make("carfollow/Random-v0", safety={"lane": {"camera": {"offset_noise": float("nan")}}})
+    with pytest.raises(carfollow.ConfigError, match="margn"):
+        gym.make("carfollow/Random-v0", safety={"lane": {"margn": 1.0}})
+    # The wrapper reads the observation, which holds no lane camera: it says where the barrier is.
+    with pytest.raises(carfollow.ConfigError, match=r"safety\.lane: .*pass safety=\{'lane'"):
+        SafetyFilter(gym.make("carfollow/Random-v0"), {"lane": {}})

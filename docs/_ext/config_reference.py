@@ -175,6 +175,19 @@ def fields() -> dict[str, list[Field]]:
                 raise RuntimeError(f"{struct}.{name} is in the Rust source but not in the default configuration")
             value = values[name]
             inner = _inner(rust_type)
+            if inner in structs and value is None and rust_type.startswith("Option<"):
+                # An optional sub-section, off by default: its fields as `{}` turns it on.
+                on = copy.deepcopy(base)
+                node = on
+                for key in path:
+                    node = node[key]
+                node[name] = {}
+                value = _core.validate_config(on)
+                for key in (*path, name):
+                    value = value[key]
+                node[name] = value
+                walk(section, inner, value, (*path, name), on, unit(doc))
+                continue
             if inner in structs and isinstance(value, dict):
                 walk(section, inner, value, (*path, name), base, unit(doc))
                 continue
