@@ -244,7 +244,12 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``safety={}`` (or its fields ``min_gap``, ``brake_max``, ``leader_brake_max``,
       ``friction``, ``lag``, ``gamma``): a control-barrier safety filter inside the step that
       lowers the agent's torque as little as keeps the barrier on the gap non-negative;
-      ``info["filter_active"]``, ``info["filter_correction"]`` report it.
+      ``info["filter_active"]``, ``info["filter_correction"]`` report it. ``"lane": {}`` (or
+      ``margin``, ``gain``, ``camera``) adds a second-order barrier on the road's edges that
+      bounds the steering, from a lane camera's readings.
+    * ``termination={"exact_road": True}``: ``off_road`` on the exact position across the road
+      (the default's first-order one, suite v1's, can call a car off the road while the leader
+      changes lanes at a long gap).
 
     Every section is a dict of overrides of ``carfollow.default_config()``; unknown keys and
     out-of-range values raise ``carfollow.ConfigError`` (a ``ValueError``) naming the field and
