@@ -9,7 +9,12 @@ use rand_chacha::ChaCha8Rng;
 /// A uniform draw in [0, 1) from 53 random bits, identical on every platform.
 #[inline]
 pub fn unit(rng: &mut ChaCha8Rng) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    unit_of(rng.next_u64())
+}
+
+/// The uniform draw in [0, 1) of 64 random bits (their top 53).
+fn unit_of(bits: u64) -> f64 {
+    (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
 /// SplitMix64's finalizer: independent-looking seeds for the streams of one episode seed.
@@ -29,8 +34,7 @@ pub fn stream(seed: u64, salt: u64) -> u64 {
 /// Two independent standard normal draws (Box-Muller) that are a function of `key` alone: for
 /// streams that keep no state.
 pub fn normal_pair(key: u64) -> (f64, f64) {
-    let bits = |k: u64| (k >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
-    let (u, v) = (1.0 - bits(mix(key)), bits(mix(key ^ 0xD1B5_4A32_D192_ED03)));
+    let (u, v) = (1.0 - unit_of(mix(key)), unit_of(mix(key ^ 0xD1B5_4A32_D192_ED03)));
     let (s, c) = (std::f64::consts::TAU * v).sin_cos();
     let r = (-2.0 * u.ln()).sqrt();
     (r * c, r * s)

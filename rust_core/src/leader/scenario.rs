@@ -119,10 +119,7 @@ impl Scenario {
     /// known).
     pub fn road_curvature(&self, s: f64) -> f64 {
         match &self.leader {
-            LeaderModel::Scripted(p) => {
-                let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = p.heading.at(s); h.psi - h.psi_lane };
-                road(s + 0.5) - road(s - 0.5)
-            }
+            LeaderModel::Scripted(p) => p.road_heading(s + 0.5) - p.road_heading(s - 0.5),
             LeaderModel::Recorded(_) => 0.0,
         }
     }

@@ -555,6 +555,12 @@ impl LeaderPath {
         out
     }
 
+    /// The road's heading at station `s` (the path's less its lane changes'; straight along X
+    /// before the start) [rad].
+    pub fn road_heading(&self, s: f64) -> f64 {
+        if s <= 0.0 { 0.0 } else { let h = self.heading.at(s); h.psi - h.psi_lane }
+    }
+
     /// Where `point` is on the road of a leader now at `leader`, which started `lateral` metres
     /// across the road: its offset across the road from the right lane's centre, the station of
     /// its foot on that centre line and the road's heading there, `(offset, station, heading)`.

@@ -26,9 +26,8 @@ pub struct Lane<'a, L: Real> {
 /// station (exact on straight roads whatever the cars' headings, to the chord's second order
 /// on curves): the offset and the road's heading at `behind`.
 fn along_road(path: &LeaderPath, (ahead, lateral, station): ((f64, f64), f64, f64), (me, behind): ((f64, f64), f64)) -> (f64, f64) {
-    let road = |s: f64| if s <= 0.0 { 0.0 } else { let h = path.heading.at(s); h.psi - h.psi_lane };
-    let (sin, cos) = road(0.5 * (behind + station)).sin_cos();
-    (lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos, road(behind))
+    let (sin, cos) = path.road_heading(0.5 * (behind + station)).sin_cos();
+    (lateral - (me.0 - ahead.0) * sin + (me.1 - ahead.1) * cos, path.road_heading(behind))
 }
 
 /// Where a follower is on the road, as a lane camera sees it ([`Lane::road_position`]).

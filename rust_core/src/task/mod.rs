@@ -14,7 +14,6 @@ pub mod record;
 pub mod reward;
 pub mod termination;
 
-use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
@@ -27,6 +26,7 @@ use crate::error::{Error, Result};
 use crate::leader::recorded::TrajectorySet;
 use crate::leader::{LeaderModel, Scenario};
 use crate::model::lanes::Real;
+use crate::model::pose::wrap_angle;
 use crate::model::vehicle::{Command, VehicleParams, VehicleState};
 use crate::sensing::lane::{LaneCamera, LaneReading};
 use crate::sensing::sensors::Measurement;
@@ -604,7 +604,7 @@ impl TaskCore {
     /// Follower `i`'s lane camera reading now, in `sim`.
     fn lane_reading<L: Real>(&self, camera: &LaneCamera, sim: Lane<'_, L>, i: usize) -> LaneReading {
         let (t, road) = (&self.truth[i], sim.road_position(&self.truth, i));
-        let heading = (t.follower.psi - road.heading + PI).rem_euclid(TAU) - PI;
+        let heading = wrap_angle(t.follower.psi - road.heading);
         let truth = LaneReading { offset: road.lateral, heading, curvature: road.curvature, edges: sim.scenario().edges };
         camera.read(truth, LaneCamera::key(noise_seed(self.st.seed), t.t, i))
     }
