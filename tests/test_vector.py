@@ -104,10 +104,13 @@ def test_batch_releases_the_gil() -> None:
     assert progressed > 0, "another Python thread ran while the batch was stepping"
 
 
-def test_sb3_vec_env_matches_dummy_vec_env() -> None:
+@pytest.mark.parametrize("env_id", ["carfollow/Random-v0", "carfollow/Platoon-v0"])
+def test_sb3_vec_env_matches_dummy_vec_env(env_id: str) -> None:
+    # Platoon-v0: the agent drives one of four followers, so the restarted envs' rows are picked
+    # out of each platoon's.
     n, seed = 3, 2
-    native = CarFollowSB3VecEnv.from_id("carfollow/Random-v0", n, **KW)
-    dummy = DummyVecEnv([lambda: gym.make("carfollow/Random-v0", **KW) for _ in range(n)])
+    native = CarFollowSB3VecEnv.from_id(env_id, n, **KW)
+    dummy = DummyVecEnv([lambda: gym.make(env_id, **KW) for _ in range(n)])
     native.seed(seed)
     dummy.seed(seed)
     assert np.array_equal(native.reset(), dummy.reset())

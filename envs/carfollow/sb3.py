@@ -10,6 +10,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from carfollow import _core
+from carfollow.env import as_action
 from carfollow.errors import ConfigError
 from carfollow.vector import REASONS, TERMINATION_CODE, Batch
 
@@ -78,7 +79,8 @@ class CarFollowSB3VecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = self._b.actions(actions)
+        # Checked here (SB3's errors come from step_async); scattered to the core's rows by step.
+        self._actions = as_action(actions, (self.num_envs, 2))
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         if self._actions is None:
@@ -89,16 +91,20 @@ class CarFollowSB3VecEnv(VecEnv):
         truncated = b.time_limit(truncated, none)
         ended_envs = terminated | truncated
         dones, terminated, truncated = b.expand(ended_envs), b.expand(terminated), b.expand(truncated)
-        infos: list[dict[str, Any]] = [{k: float(info[i, j]) for k, j in self._info_cols} for i in range(n)]
+        if self._info_cols:
+            keys, cols = zip(*self._info_cols, strict=True)
+            infos: list[dict[str, Any]] = [dict(zip(keys, row, strict=True)) for row in info[:, list(cols)].tolist()]
+        else:
+            infos = [{} for _ in range(n)]
         if dones.any():
-            ended = np.flatnonzero(dones)
-            for i in ended:
+            for i in np.flatnonzero(dones):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
                 infos[i]["termination_reason"] = REASONS[int(info[i, TERMINATION_CODE])]
-            fresh = b.select(b.core.reset_where(ended_envs, b.episode_seeds(ended_envs))[0])
-            obs[ended] = fresh[ended]
-            b.steps[ended_envs] = 0
+            # Only the ended envs restart; the rows of the others are this step's.
+            envs = np.flatnonzero(ended_envs)
+            obs.reshape(b.n, b.width, -1)[envs] = b.restart(envs)
+            b.steps[envs] = 0
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

@@ -84,6 +84,8 @@ class Batch:
         if not agents:
             raise ConfigError("platoon.agent_index = 0 leaves no follower to an agent: a vector env needs one")
         self.width = len(agents)
+        #: The agents' rows within an env's rows.
+        self.agents = agents
         #: Rows of the core's outputs that the agents see (None: all of them, in order).
         self.index = None if self.width == self.rows else (np.arange(self.n)[:, None] * self.rows + agents).ravel()
 
@@ -95,14 +97,25 @@ class Batch:
         """A per-env array repeated for each of the env's agents' rows."""
         return per_env if self.width == 1 else np.repeat(per_env, self.width)
 
+    def restart(self, envs: np.ndarray) -> np.ndarray:
+        """Restarts the envs ``envs`` (indices) with their next episode seeds; their agents'
+        first observations, ``(len(envs), width, obs_len)``."""
+        seeds = [episode_seed(self.rng(int(i))) for i in envs]
+        obs = self.core.restart(envs.tolist(), seeds)
+        return obs.reshape(len(envs), self.rows, -1)[:, self.agents]
+
+    def rng(self, i: int) -> np.random.Generator:
+        """Env ``i``'s ``np_random`` (unseeded on first use)."""
+        rng = self.rngs[i]
+        if rng is None:
+            rng = self.rngs[i] = seeding.np_random(None)[0]
+        return rng
+
     def episode_seeds(self, which: np.ndarray) -> np.ndarray:
         """Next episode seeds (from each env's ``np_random``) for the envs in ``which``."""
         seeds = np.zeros(self.n, np.uint64)
         for i in np.flatnonzero(which):
-            rng = self.rngs[i]
-            if rng is None:
-                rng = self.rngs[i] = seeding.np_random(None)[0]
-            seeds[i] = episode_seed(rng)
+            seeds[i] = episode_seed(self.rng(int(i)))
         return seeds
 
     def reset(self, seed: int | Sequence[int | None] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -133,10 +146,12 @@ class Batch:
     def time_limit(self, truncated: np.ndarray, reset: np.ndarray) -> np.ndarray:
         """Counts the step and truncates at ``max_episode_steps`` (as ``TimeLimit`` does)."""
         self.steps += 1
-        self.steps[reset] = 0
+        if reset.any():
+            self.steps[reset] = 0
         if self.max_episode_steps is None:
             return truncated
-        return truncated | (self.steps >= self.max_episode_steps)
+        np.logical_or(truncated, self.steps >= self.max_episode_steps, out=truncated)
+        return truncated
 
     def get_state(self, i: int) -> dict[str, Any]:
         rng = self.rngs[i]
@@ -154,27 +169,33 @@ class Batch:
         self.steps[i] = state["steps"]
 
 
+#: The keys of :func:`info_dict`, in order, and their masks' (``_key``).
+_INFO_KEYS = tuple(_core.INFO_FIELDS)
+_MASK_KEYS = tuple("_" + k for k in (*_core.INFO_FIELDS, "reward_terms", "termination_reason"))
+_PARAM_MASK_KEYS = tuple("_" + k for k in _core.PARAM_FIELDS)
+
+
 def info_dict(
     info: np.ndarray, terms: np.ndarray, params: tuple[np.ndarray, np.ndarray] | None = None
 ) -> dict[str, Any]:
     """Gymnasium's vector info: one array per key, with an all-true ``_key`` mask; and where
     envs (re)started an episode, ``params = (values, started)``, its ``param_*`` entries, masked
-    to the envs that started."""
+    to the envs that started. The columns are views of ``info``, ``terms`` and ``values``."""
     n = info.shape[0]
-    mask = np.ones(n, bool)
     d: dict[str, Any] = {}
     if params is not None:
         values, started = params
-        for j, name in enumerate(_core.PARAM_FIELDS):
-            d[name] = values[:, j]
-            d["_" + name] = started
-    for j, name in enumerate(_core.INFO_FIELDS):
-        d[name] = info[:, j]
-        d["_" + name] = mask
-    d["reward_terms"] = {name: terms[:, j] for j, name in enumerate(_core.REWARD_TERMS)}
-    d["_reward_terms"] = mask
-    d["termination_reason"] = REASONS[info[:, TERMINATION_CODE].astype(np.intp)]
-    d["_termination_reason"] = mask
+        d.update(zip(_core.PARAM_FIELDS, values.T, strict=True))
+        d.update(dict.fromkeys(_PARAM_MASK_KEYS, started))
+    d.update(zip(_INFO_KEYS, info.T, strict=True))
+    d["reward_terms"] = dict(zip(_core.REWARD_TERMS, terms.T, strict=True))
+    # Most rows run on (code 0): name only the ended ones.
+    reasons = np.empty(n, dtype=np.object_)  # None-filled
+    codes = info[:, TERMINATION_CODE]
+    ended = codes.nonzero()[0]
+    reasons[ended] = REASONS[codes[ended].astype(np.intp)]
+    d["termination_reason"] = reasons
+    d.update(dict.fromkeys(_MASK_KEYS, np.ones(n, bool)))
     return d
 
 

@@ -217,6 +217,20 @@ impl Block {
         Ok(())
     }
 
+    /// Env `e` starts a new episode with `seed`.
+    fn restart(&mut self, e: usize, seed: u64) -> Result<()> {
+        let task = self.cores[e].restart(seed)?;
+        self.put(e, task)
+    }
+
+    /// Writes env `e`'s observation rows into `obs` (`rows * obs_len`).
+    fn observe(&self, e: usize, obs: &mut [f32]) {
+        let (core, rows) = (&self.cores[e], self.cmds.len() / WIDTH);
+        for (k, o) in obs.chunks_exact_mut(obs.len() / rows).enumerate() {
+            with_lane!(&self.cars, e, |lane| core.observe_row(lane, k, o));
+        }
+    }
+
     /// Steps the block's envs (`actions`: theirs, two per row), except where `reset` says to
     /// restart with `seeds` (or, without actions, only observes), and writes their outputs.
     fn run(&mut self, actions: Option<&[f64]>, reset: &[bool], seeds: &[u64], out: BlockOut<'_>) -> Result<()> {
@@ -247,8 +261,7 @@ impl Block {
         for e in 0..nb {
             let (mut done, mut cut) = (false, false);
             if reset[e] {
-                let task = self.cores[e].restart(seeds[e])?;
-                self.put(e, task)?;
+                self.restart(e, seeds[e])?;
             } else if stepped[e] {
                 let core = &mut self.cores[e];
                 let step = with_lane!(&self.cars, e, |lane| core.finish_step(lane));
@@ -437,10 +450,31 @@ impl Batch {
         self.run(Some(actions), reset, seeds, out)
     }
 
-    /// Resets the envs flagged in `mask` with their `seeds` entry and leaves the others as they
-    /// are; every row is written (reward 0, flags false), e.g. for reset-on-done wrappers.
-    pub fn reset_where(&mut self, mask: &[bool], seeds: &[u64], out: BatchOut<'_>) -> Result<()> {
-        self.run(None, mask, seeds, out)
+    /// Restarts the envs `envs` (indices, each at most once), env `envs[j]` with `seeds[j]`,
+    /// and writes only their observations into `obs` (`envs.len() * rows * obs_len`, env by env
+    /// in `envs`' order); the other envs are left as they are. For reset-on-done wrappers, which
+    /// need nothing else of the batch. All inputs are checked before any env restarts.
+    pub fn restart(&mut self, envs: &[usize], seeds: &[u64], obs: &mut [f32]) -> Result<()> {
+        if seeds.len() != envs.len() {
+            return Err(Error::Shape { field: "seeds".into(), got: seeds.len(), expected: envs.len() });
+        }
+        let per_env = self.rows * self.obs_len;
+        if obs.len() != envs.len() * per_env {
+            return Err(Error::Shape { field: "obs".into(), got: obs.len(), expected: envs.len() * per_env });
+        }
+        let mut seen = vec![false; self.n];
+        for &i in envs {
+            self.locate(i)?;
+            if std::mem::replace(&mut seen[i], true) {
+                return Err(Error::State(format!("env {i} is listed twice")));
+            }
+        }
+        for ((&i, &seed), o) in envs.iter().zip(seeds).zip(obs.chunks_exact_mut(per_env.max(1))) {
+            let block = &mut self.blocks[i / WIDTH];
+            block.restart(i % WIDTH, seed)?;
+            block.observe(i % WIDTH, o);
+        }
+        Ok(())
     }
 
     /// Resets where `reset` is set; elsewhere steps with `actions`, or only observes without.
@@ -527,17 +561,37 @@ mod tests {
     }
 
     #[test]
-    fn reset_where_restarts_only_the_flagged_envs() {
-        let mut b = Batch::uniform(&Config::default(), &[1, 2], 0).unwrap();
+    fn restart_restarts_only_the_listed_envs_and_observes_them() {
+        let cfg = Config { scenario: ScenarioName::Random, ..Default::default() };
+        let mut b = Batch::uniform(&cfg, &[1, 2, 3], 0).unwrap();
         let mut buf = BatchBuffers::for_batch(&b);
         for _ in 0..10 {
-            b.step_or_reset(&[0.1, 0.0, 0.1, 0.0], &[false; 2], &[0; 2], buf.out()).unwrap();
+            b.step_or_reset(&[0.1, 0.0, 0.1, 0.0, 0.1, 0.0], &[false; 3], &[0; 3], buf.out()).unwrap();
         }
         let kept = b.state(1).unwrap();
-        b.reset_where(&[true, false], &[5, 0], buf.out()).unwrap();
-        assert_eq!(b.task(0).unwrap().sim().time(), 0.0);
+        let d = b.obs_len();
+        let mut obs = vec![0.0; 2 * d];
+        b.restart(&[2, 0], &[7, 5], &mut obs).unwrap();
         assert_eq!(b.state(1).unwrap(), kept);
-        assert_eq!(buf.info[INFO_LEN], 0.1, "row 1 still shows env 1 at t = 0.1 s");
+        // The same as a whole-batch reset with those seeds, rows in the order asked.
+        let mut fresh = Batch::uniform(&cfg, &[1, 2, 3], 0).unwrap();
+        fresh.reset(&[5, 0, 7], buf.out()).unwrap();
+        assert_eq!(obs[..d], buf.obs[2 * d..]);
+        assert_eq!(obs[d..], buf.obs[..d]);
+        assert_eq!(b.state(0).unwrap(), fresh.state(0).unwrap());
+        assert_eq!(b.state(2).unwrap(), fresh.state(2).unwrap());
+        // Bad input changes nothing.
+        for (envs, seeds, n, msg) in [
+            (&[0, 3][..], &[1, 1][..], 2, "env index 3 out of range for 3 envs"),
+            (&[1, 1][..], &[1, 1][..], 2, "env 1 is listed twice"),
+            (&[1][..], &[1, 1][..], 1, "seeds has length 2"),
+            (&[1][..], &[1][..], 2, "obs has length"),
+        ] {
+            let mut o = vec![0.0; n * d];
+            let e = b.restart(envs, seeds, &mut o).unwrap_err().to_string();
+            assert!(e.contains(msg), "{e}");
+            assert_eq!(b.state(1).unwrap(), kept);
+        }
     }
 
     #[test]

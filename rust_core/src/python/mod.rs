@@ -486,10 +486,16 @@ impl CoreBatch {
         self.run(py, move |batch, out| batch.step_or_reset(a, r, s, out))
     }
 
-    /// Resets only the envs flagged in `mask`; the other rows hold their current values.
-    fn reset_where<'py>(&mut self, py: Python<'py>, mask: PyReadonlyArray1<'py, bool>, seeds: PyReadonlyArray1<'py, u64>) -> PyResult<BatchResult<'py>> {
-        let (m, s) = (contiguous(&mask, "mask")?, contiguous(&seeds, "seeds")?);
-        self.run(py, move |batch, out| batch.reset_where(m, s, out))
+    /// Restarts only the envs `envs` (indices), env `envs[j]` with `seeds[j]`; returns their
+    /// observations, `(len(envs) * rows, obs_len)` float32, env by env in `envs`' order.
+    fn restart<'py>(&mut self, py: Python<'py>, envs: Vec<usize>, seeds: Vec<u64>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (rows, d) = (self.batch.rows(), self.batch.obs_len());
+        let envs_rows = envs.len() * rows;
+        let mut obs = vec![0.0; envs_rows * d];
+        let batch = &mut self.batch;
+        let o = &mut obs;
+        py.detach(move || batch.restart(&envs, &seeds, o)).py()?;
+        PyArray1::from_vec(py, obs).reshape([envs_rows, d])
     }
 
     /// The complete state of env `i`.
