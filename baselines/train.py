@@ -19,6 +19,8 @@ configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``ran
 about 48 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
 span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
 ``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
+``learning_rate`` and ``clip_range`` also take ``lin_X``, rl-baselines3-zoo's linear schedule
+from X at the start to 0 at the last step (``--set learning_rate=lin_1e-3``).
 """
 
 from __future__ import annotations

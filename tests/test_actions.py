@@ -12,7 +12,7 @@ import carfollow
 from carfollow.errors import ConfigError
 from carfollow.evaluation import split_agent
 from carfollow.sb3 import CarFollowSB3VecEnv
-from carfollow.training import defaults
+from carfollow.training import defaults, make_model, parse_value, schedule
 
 RESIDUAL = {"base": "smc", "scale": 0.4}
 LAGS = {"torque_lag": 0.3, "dead_time": 0.05, "observed": True}
@@ -142,6 +142,17 @@ def test_the_fast_preset_and_its_errors() -> None:
     assert s["hyperparameters"]["gamma"] == defaults("ppo")["hyperparameters"]["gamma"]
     with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast"):
         defaults("ppo", preset="turbo")
+
+
+def test_learning_rate_schedules_decay_linearly_and_bad_ones_are_refused() -> None:
+    s = defaults("ppo", preset="fast")
+    s["n_envs"], s["hyperparameters"]["learning_rate"] = 2, parse_value("lin_1e-3")
+    model = make_model(s, CarFollowSB3VecEnv.from_id(s["env"], 2, **s["env_kwargs"]), seed=0, tensorboard=None)
+    assert [model.lr_schedule(p) for p in (1.0, 0.5, 0.0)] == pytest.approx([1e-3, 5e-4, 0.0])
+    assert schedule("clip_range", 0.2) == 0.2
+    for bad in ("lin_fast", "lin_-1e-3", "lin_nan", "cosine"):
+        with pytest.raises(ConfigError, match=rf"learning_rate = '{bad}'; allowed: a number > 0, or 'lin_X'"):
+            schedule("learning_rate", bad)
 
 
 def test_held_out_conditions_lie_outside_the_suite_and_the_randomisation() -> None:

@@ -26,6 +26,7 @@ import yaml
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 import carfollow
@@ -48,6 +49,7 @@ __all__ = [
     "learning_curve",
     "make_model",
     "parse_value",
+    "schedule",
     "reference_return",
     "train",
     "tune_trial",
@@ -113,18 +115,22 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 #: the larger step). About 48 k env-steps/s end to end here, 6x the defaults (``baselines/
 #: benchmark.py --training``); it learns the first 95 % of the defaults' score sooner, but levels
 #: off below it (docs: learned controllers).
+_FAST: dict[str, Any] = {
+    "n_envs": 128,
+    "hyperparameters": {
+        "learning_rate": 1e-3,
+        "n_steps": 64,
+        "batch_size": 2048,
+        "n_epochs": 5,
+        "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
+    },
+}
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
-        "fast": {
-            "n_envs": 128,
-            "hyperparameters": {
-                "learning_rate": 1e-3,
-                "n_steps": 64,
-                "batch_size": 2048,
-                "n_epochs": 5,
-                "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
-            },
-        },
+        "fast": _FAST,
+        "fast128": merge_sections(
+            _FAST, {"hyperparameters": {"policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]}}}}
+        ),
     },
 }
 
@@ -198,8 +204,31 @@ def parse_value(text: str) -> Any:
     return value
 
 
+#: Hyperparameters that take a schedule: ``"lin_X"`` (rl-baselines3-zoo's notation) decays
+#: linearly from ``X`` at the start to 0 at the last step.
+SCHEDULED = ("learning_rate", "clip_range")
+
+
+def schedule(name: str, value: Any) -> Any:
+    """``value`` of hyperparameter ``name``, with ``"lin_X"`` as SB3's linear schedule."""
+    if not isinstance(value, str):
+        return value
+    start = None
+    if value.startswith("lin_"):
+        try:
+            start = float(value[4:])
+        except ValueError:
+            pass
+    if start is None or not np.isfinite(start) or start <= 0:
+        raise ConfigError(f"{name} = {value!r}; allowed: a number > 0, or 'lin_X' (linear from X > 0 to 0)")
+    return LinearSchedule(start, 0.0, 1.0)
+
+
 def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | None) -> Any:
     hp = dict(s["hyperparameters"])
+    for name in SCHEDULED:
+        if name in hp:
+            hp[name] = schedule(name, hp[name])
     if s["algo"] == "td3":
         std = hp.pop("action_noise_std", 0.1)
         hp["action_noise"] = NormalActionNoise(np.zeros(2), std * np.ones(2))
