@@ -69,9 +69,15 @@ def test_the_simulate_command_takes_a_pretrained_spec(tmp_path: Path) -> None:
 PAGE = ROOT / "docs" / "learned.md"
 
 
-def docs_rows() -> dict[str, list[str]]:
+#: The page's table per torch CPU capability: torch's float32 kernels round differently with
+#: AVX-512 and AVX2, and a brittle policy's closed-loop episodes then part ways.
+MARKERS = {"AVX512": (BEGIN, END), "AVX2": ("<!-- pretrained-avx2:begin -->", "<!-- pretrained-avx2:end -->")}
+
+
+def docs_rows(capability: str) -> dict[str, list[str]]:
+    begin, end = MARKERS[capability]
     text = PAGE.read_text()
-    block = text[text.index(BEGIN) + len(BEGIN) : text.index(END)]
+    block = text[text.index(begin) + len(begin) : text.index(end)]
     rows = {}
     for line in block.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
@@ -81,7 +87,13 @@ def docs_rows() -> dict[str, list[str]]:
 
 
 def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() -> None:
-    # The documented command, run in-process: every score and failure count, exactly.
+    # The documented command, run in-process: every score and failure count, exactly, on a CPU of
+    # the capability the table names.
+    import torch
+
+    capability = torch.backends.cpu.get_cpu_capability()
+    if capability not in MARKERS:
+        pytest.skip(f"the page has no table for torch's {capability} kernels")
     specs = [f"pretrained:{n}" for n in NAMES]
     data = benchmark.run(benchmark.parse_policies(specs), n_episodes=20, progress=False)
     md = benchmark.markdown(data)
@@ -90,7 +102,7 @@ def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() ->
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if cells and cells[0] in specs:
             got.setdefault(cells[0], []).append(" | ".join(cells[1:]))
-    want = docs_rows()
+    want = docs_rows(capability)
     assert set(want) == set(specs)
     for spec in specs:
         # The score row and the failures row, as the page shows them.
