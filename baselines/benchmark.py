@@ -24,9 +24,8 @@ step's info with its episodes; ``carfollow.rllib`` keeps only ``termination_reas
 
 ``--training`` (the ``rl`` extra) measures PPO training end to end, as ``baselines/train.py``
 runs it (rollouts with the policy in the loop, the updates, the periodic evaluation every 100 k
-steps on 8 episodes), ``--seconds`` of it with the defaults and as many with each of the
-``fast`` and ``fast128`` presets (``carfollow.training.PRESETS``), and reports env-steps per
-second and the ratio to the defaults.
+steps on 8 episodes), ``--seconds`` of it with the defaults and as many with the ``fast`` preset
+(``carfollow.training.PRESETS``), and reports env-steps per second and the ratio to the defaults.
 
 ``--controllers`` measures the built-in controllers' wall time per control step (one
 ``predict`` on one env of ``Random-v0``, resets included): mean and 99th percentile against
@@ -174,14 +173,13 @@ def sampling(seconds: float) -> dict[str, float]:
 def training(seconds: float) -> dict[str, float]:
     """End-to-end PPO training throughput (``carfollow.training.train``: rollouts with the
     policy in the loop, updates and the periodic evaluation, every 100 k steps on 8 episodes)
-    for ``seconds`` each, with the defaults and with the ``fast`` and ``fast128`` presets, in this
-    run."""
+    for ``seconds`` each, with the defaults and with the ``fast`` preset, in this run."""
     import tempfile
 
     from carfollow.training import defaults, train
 
     results: dict[str, float] = {}
-    for label, preset in (("defaults", None), ("fast", "fast"), ("fast128", "fast128")):
+    for label, preset in (("defaults", None), ("fast", "fast")):
         s = defaults("ppo", preset=preset)
         hp = s["hyperparameters"]
         net = "x".join(map(str, hp["policy_kwargs"]["net_arch"]["pi"]))
@@ -243,7 +241,7 @@ def main() -> None:
     p.add_argument("--update-docs", action="store_true", help="replace the table on the docs page that holds it")
     p.add_argument("--sampling", action="store_true", help="samplers with the policy in the loop: SB3 and RLlib")
     p.add_argument("--controllers", action="store_true", help="the built-in controllers' time per control step")
-    p.add_argument("--training", action="store_true", help="PPO training end to end: the defaults and the fast presets")
+    p.add_argument("--training", action="store_true", help="PPO training end to end: the defaults and the fast preset")
     args = p.parse_args()
     results: dict[str, float] = {}
     if args.controllers:

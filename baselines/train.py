@@ -16,7 +16,7 @@ the agent acts at 20 Hz).
 A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` (any of the env's
 configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
 ``hyperparameters`` (merged over the defaults, or over a ``--preset``'s: ``fast`` trains PPO at
-about 48 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
+27-48 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
 span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
 ``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
 ``learning_rate`` and ``clip_range`` also take ``lin_X``, rl-baselines3-zoo's linear schedule

@@ -112,25 +112,22 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 #: minibatches of 512 per 4096 samples); the observation has 17 entries and the command 2, so
 #: 2 x 64 networks suffice, and 128 envs of the native batch fill 8192-sample rollouts that 5
 #: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
-#: the larger step). About 48 k env-steps/s end to end here, 6x the defaults (``baselines/
-#: benchmark.py --training``); it learns the first 95 % of the defaults' score sooner, but levels
-#: off below it (docs: learned controllers).
-_FAST: dict[str, Any] = {
-    "n_envs": 128,
-    "hyperparameters": {
-        "learning_rate": 1e-3,
-        "n_steps": 64,
-        "batch_size": 2048,
-        "n_epochs": 5,
-        "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
-    },
-}
+#: the larger step). About 48 k env-steps/s end to end on a 2-core AVX-512 machine, 6x the
+#: defaults, and 27 k, 7x, on a 2-core AVX2 one (``baselines/benchmark.py --training``); it
+#: learns the first 95 % of the defaults' score sooner, but levels off below it (docs: learned
+#: controllers).
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
-        "fast": _FAST,
-        "fast128": merge_sections(
-            _FAST, {"hyperparameters": {"policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]}}}}
-        ),
+        "fast": {
+            "n_envs": 128,
+            "hyperparameters": {
+                "learning_rate": 1e-3,
+                "n_steps": 64,
+                "batch_size": 2048,
+                "n_epochs": 5,
+                "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
+            },
+        },
     },
 }
 
