@@ -78,6 +78,9 @@ BUDGETS = {
 }
 #: Loops over training seeds run two of them (the benchmark aggregates over seeds).
 SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
+#: Commands that repeat every episode many times over get one (the oracle's budget grid: eight
+#: planners in three conditions, the longest command here at two).
+ONE_EPISODE = ("baselines/oracle_budget.py",)
 #: The documented build of the site.
 SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
 #: Commands that set up or are the test run itself, run by .ci/run before this test.
@@ -100,6 +103,8 @@ def shrink(cmd: str) -> str:
     for flag, value in BUDGETS.items():
         cmd = re.sub(rf"{flag} \S+", f"{flag} {value}", cmd)
     cmd = cmd.replace(*SEEDS)
+    if any(name in cmd for name in ONE_EPISODE):
+        cmd = re.sub(r"--episodes \S+", "--episodes 1", cmd)
     # criterion's own check mode: every benchmark compiled and run once, without the minutes of
     # measurement.
     if cmd.startswith("cargo bench"):
