@@ -78,9 +78,9 @@ BUDGETS = {
 }
 #: Loops over training seeds run two of them (the benchmark aggregates over seeds).
 SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
-#: Commands that repeat every episode many times over get one (the oracle's budget grid: eight
-#: planners in three conditions, the longest command here at two).
-ONE_EPISODE = ("baselines/oracle_budget.py",)
+#: Commands that plan with the oracle in every episode get one: its budget grid (eight planners
+#: in three conditions) and the benchmark with it, the longest commands here at two.
+ONE_EPISODE = ("baselines/oracle_budget.py", "--policies smc oracle ")
 #: The documented build of the site.
 SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
 #: Commands that set up or are the test run itself, run by .ci/run before this test.
