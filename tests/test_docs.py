@@ -3,8 +3,8 @@ site's reading order. Their Python examples run as written, every shell command 
 runs as written, in order, in a scratch copy of the project (later commands read what earlier
 ones wrote, as a user's would), and the site builds with warnings as errors (broken links and
 references, bad markup) from the package's own definitions. Only budgets shrink (steps,
-episodes, seconds, seeds), by the substitutions below; no flag is added that a user would not
-type."""
+episodes, seconds, seeds, and the oracle's grid of conditions), by the substitutions below; no
+flag is added that a user would not type."""
 
 from __future__ import annotations
 
@@ -79,7 +79,8 @@ BUDGETS = {
 #: Loops over training seeds run two of them (the benchmark aggregates over seeds).
 SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
 #: Commands that plan with the oracle in every episode get one: its budget grid (eight planners
-#: in three conditions) and the benchmark with it, the longest commands here at two.
+#: in three conditions, which also runs in its first condition only) and the benchmark with it,
+#: the longest commands here (the grid alone 20 min at one episode on a 2-core AVX2 machine).
 ONE_EPISODE = ("baselines/oracle_budget.py", "--policies smc oracle ")
 #: The documented build of the site.
 SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
@@ -105,6 +106,7 @@ def shrink(cmd: str) -> str:
     cmd = cmd.replace(*SEEDS)
     if any(name in cmd for name in ONE_EPISODE):
         cmd = re.sub(r"--episodes \S+", "--episodes 1", cmd)
+        cmd = re.sub(r"--conditions (\S+)(?: (?!-)\S+)*", r"--conditions \1", cmd)
     # criterion's own check mode: every benchmark compiled and run once, without the minutes of
     # measurement.
     if cmd.startswith("cargo bench"):
