@@ -16,8 +16,9 @@ the agent acts at 20 Hz).
 A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` (any of the env's
 configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
 ``hyperparameters`` (merged over the defaults, or over a ``--preset``'s: ``fast`` trains PPO at
-27-48 k env-steps/s here, see ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that
-span the benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
+27-48 k env-steps/s here, ``fast_wide`` its 2 x 128 networks at about 20 k; see
+``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that span the
+benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
 ``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
 ``learning_rate`` and ``clip_range`` also take ``lin_X``, rl-baselines3-zoo's linear schedule
 from X at the start to 0 at the last step (``--set learning_rate=lin_1e-3``).
@@ -72,7 +73,9 @@ def main() -> None:
     p.add_argument("--env", choices=list(carfollow.ENV_IDS), help="environment id (default carfollow/Random-v0)")
     p.add_argument("--timesteps", type=int, default=600_000, help="environment steps (default 600000)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--preset", help="a named configuration over the defaults (carfollow.training.PRESETS: ppo 'fast')")
+    p.add_argument(
+        "--preset", help="a named configuration over the defaults (carfollow.training.PRESETS: ppo 'fast', 'fast_wide')"
+    )
     p.add_argument("--n-envs", type=int, help="envs in the batch (default per algorithm)")
     p.add_argument(
         "--domain-randomization",

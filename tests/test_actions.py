@@ -12,7 +12,7 @@ import carfollow
 from carfollow.errors import ConfigError
 from carfollow.evaluation import split_agent
 from carfollow.sb3 import CarFollowSB3VecEnv
-from carfollow.training import defaults, make_model, parse_value, schedule
+from carfollow.training import activation, defaults, make_model, parse_value, schedule
 
 RESIDUAL = {"base": "smc", "scale": 0.4}
 LAGS = {"torque_lag": 0.3, "dead_time": 0.05, "observed": True}
@@ -135,12 +135,17 @@ def test_a_models_env_kwargs_split_into_the_agents_and_the_worlds() -> None:
     assert world == {"actuators": {"torque_lag": 0.2}, "randomize": {"mass": [1300, 2000]}}
 
 
-def test_the_fast_preset_and_its_errors() -> None:
+def test_the_fast_presets_and_their_errors() -> None:
     s = defaults("ppo", preset="fast")
     assert s["n_envs"] == 128 and s["hyperparameters"]["batch_size"] == 2048
     assert s["hyperparameters"]["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "vf": [64, 64]}
     assert s["hyperparameters"]["gamma"] == defaults("ppo")["hyperparameters"]["gamma"]
-    with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast"):
+    wide = defaults("ppo", preset="fast_wide")
+    assert wide["hyperparameters"]["policy_kwargs"]["net_arch"] == {"pi": [128, 128], "vf": [128, 128]}
+    assert {k: v for k, v in wide["hyperparameters"].items() if k != "policy_kwargs"} == {
+        k: v for k, v in s["hyperparameters"].items() if k != "policy_kwargs"
+    }
+    with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast, fast_wide"):
         defaults("ppo", preset="turbo")
 
 
@@ -153,6 +158,21 @@ def test_learning_rate_schedules_decay_linearly_and_bad_ones_are_refused() -> No
     for bad in ("lin_fast", "lin_-1e-3", "lin_nan", "cosine"):
         with pytest.raises(ConfigError, match=rf"learning_rate = '{bad}'; allowed: a number > 0, or 'lin_X'"):
             schedule("learning_rate", bad)
+
+
+def test_activations_are_taken_by_name_and_unknown_ones_are_refused() -> None:
+    import torch.nn as nn
+
+    s = defaults("ppo", preset="fast")
+    s["n_envs"] = 2
+    s["hyperparameters"]["policy_kwargs"] = parse_value("{net_arch: [8], activation_fn: relu}")
+    model = make_model(s, CarFollowSB3VecEnv.from_id(s["env"], 2, **s["env_kwargs"]), seed=0, tensorboard=None)
+    assert model.policy.activation_fn is nn.ReLU
+    assert any(isinstance(m, nn.ReLU) for m in model.policy.mlp_extractor.modules())
+    assert s["hyperparameters"]["policy_kwargs"]["activation_fn"] == "relu"  # the run's record keeps the name
+    assert activation(nn.Tanh) is nn.Tanh
+    with pytest.raises(ConfigError, match="policy_kwargs.activation_fn = 'sigmoid'; allowed: tanh, relu, elu"):
+        activation("sigmoid")
 
 
 def test_held_out_conditions_lie_outside_the_suite_and_the_randomisation() -> None:

@@ -38,12 +38,14 @@ from carfollow.registration import env_sections
 from carfollow.sb3 import CarFollowSB3VecEnv
 
 __all__ = [
+    "ACTIVATIONS",
     "ALGOS",
     "DEFAULTS",
     "ENV_KWARGS",
     "EVAL_SEED",
     "FixedSeeds",
     "PRESETS",
+    "activation",
     "defaults",
     "eval_returns",
     "learning_curve",
@@ -116,18 +118,25 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 #: defaults, and 27 k, 7x, on a 2-core AVX2 one (``baselines/benchmark.py --training``); it
 #: learns the first 95 % of the defaults' score sooner, but levels off below it (docs: learned
 #: controllers).
+_FAST: dict[str, Any] = {
+    "n_envs": 128,
+    "hyperparameters": {
+        "learning_rate": 1e-3,
+        "n_steps": 64,
+        "batch_size": 2048,
+        "n_epochs": 5,
+        "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
+    },
+}
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
-        "fast": {
-            "n_envs": 128,
-            "hyperparameters": {
-                "learning_rate": 1e-3,
-                "n_steps": 64,
-                "batch_size": 2048,
-                "n_epochs": 5,
-                "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
-            },
-        },
+        "fast": _FAST,
+        # The fast batch with 2 x 128 networks, at 0.7x its speed: over five seeds of 5 M steps
+        # (about 4 min each on 2 AVX2 cores) its mean held-out score reaches the defaults',
+        # which the 2 x 64 networks' never does (docs: learned controllers).
+        "fast_wide": merge_sections(
+            _FAST, {"hyperparameters": {"policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]}}}}
+        ),
     },
 }
 
@@ -221,8 +230,27 @@ def schedule(name: str, value: Any) -> Any:
     return LinearSchedule(start, 0.0, 1.0)
 
 
+#: ``policy_kwargs.activation_fn`` by name, as a YAML file or ``--set`` gives it (SB3 takes the
+#: torch module class; tanh is its default for PPO).
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "silu")
+
+
+def activation(value: Any) -> Any:
+    """The torch module class named ``value`` (one of ``ACTIVATIONS``), or ``value`` if it is one."""
+    if isinstance(value, type):
+        return value
+    import torch.nn as nn
+
+    classes = dict(zip(ACTIVATIONS, (nn.Tanh, nn.ReLU, nn.ELU, nn.LeakyReLU, nn.SiLU), strict=True))
+    if value not in classes:
+        raise ConfigError(f"policy_kwargs.activation_fn = {value!r}; allowed: {', '.join(ACTIVATIONS)}")
+    return classes[value]
+
+
 def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | None) -> Any:
     hp = dict(s["hyperparameters"])
+    if "activation_fn" in hp.get("policy_kwargs", {}):
+        hp["policy_kwargs"] = {**hp["policy_kwargs"], "activation_fn": activation(hp["policy_kwargs"]["activation_fn"])}
     for name in SCHEDULED:
         if name in hp:
             hp[name] = schedule(name, hp[name])
