@@ -24,8 +24,10 @@ step's info with its episodes; ``carfollow.rllib`` keeps only ``termination_reas
 
 ``--training`` (the ``rl`` extra) measures PPO training end to end, as ``baselines/train.py``
 runs it (rollouts with the policy in the loop, the updates, the periodic evaluation every 100 k
-steps on 8 episodes), ``--seconds`` of it with the defaults and as many with the ``fast`` preset
-(``carfollow.training.PRESETS``), and reports env-steps per second and the ratio to the defaults.
+steps on 8 episodes), ``--seconds`` of it with the defaults and as many with each preset
+(``carfollow.training.PRESETS``), and reports env-steps per second and the ratio to the defaults;
+beside each, the rate that its updates alone would allow in bare torch (the arithmetic any PPO
+library does per sample, which bounds the end-to-end rate from above).
 
 ``--controllers`` measures the built-in controllers' wall time per control step (one
 ``predict`` on one env of ``Random-v0``, resets included): mean and 99th percentile against
@@ -173,13 +175,14 @@ def sampling(seconds: float) -> dict[str, float]:
 def training(seconds: float) -> dict[str, float]:
     """End-to-end PPO training throughput (``carfollow.training.train``: rollouts with the
     policy in the loop, updates and the periodic evaluation, every 100 k steps on 8 episodes)
-    for ``seconds`` each, with the defaults and with the ``fast`` preset, in this run."""
+    for ``seconds`` each, with the defaults and with each preset, in this run; and for each, the
+    rate its updates alone would allow (:func:`update_floor`)."""
     import tempfile
 
-    from carfollow.training import defaults, train
+    from carfollow.training import PRESETS, defaults, train
 
     results: dict[str, float] = {}
-    for label, preset in (("defaults", None), ("fast", "fast")):
+    for label, preset in (("defaults", None), *((name, name) for name in PRESETS["ppo"])):
         s = defaults("ppo", preset=preset)
         hp = s["hyperparameters"]
         net = "x".join(map(str, hp["policy_kwargs"]["net_arch"]["pi"]))
@@ -190,7 +193,47 @@ def training(seconds: float) -> dict[str, float]:
         name = (f"PPO {label} ({s['n_envs']} envs, {net} nets, {samples} samples x {hp['n_epochs']} epochs "
                 f"in minibatches of {hp['batch_size']}, lr {hp['learning_rate']:g})")  # fmt: skip
         results[name] = meta["timesteps"] / meta["train_seconds"]
+        inputs = gym.make(s["env"], **s["env_kwargs"]).observation_space.shape[0]
+        results[f"PPO {label}: its updates alone, bare torch"] = update_floor(hp, inputs, min(seconds, 5.0))
     return results
+
+
+def update_floor(hp: dict[str, Any], inputs: int, seconds: float) -> float:
+    """Env-steps/s that PPO's updates alone allow with hyperparameters ``hp``: the same actor and
+    critic (``inputs`` observation entries, 2 and 1 outputs, ``net_arch``, the activation) in
+    bare torch, each minibatch's forward and backward pass, gradient clipping and Adam step timed
+    on random data, ``n_epochs`` of them per ``batch_size`` samples. No PPO library does less
+    arithmetic per sample, so this bounds training from above whatever drives the loop (the
+    rollouts cost on top)."""
+    import torch
+    from torch import nn
+
+    from carfollow.training import activation
+
+    act = activation(hp["policy_kwargs"].get("activation_fn", "tanh"))
+
+    def mlp(outputs: int) -> nn.Sequential:
+        sizes = [inputs, *hp["policy_kwargs"]["net_arch"]["pi"]]
+        layers: list[nn.Module] = []
+        for a, b in zip(sizes, sizes[1:], strict=False):
+            layers += [nn.Linear(a, b), act()]
+        return nn.Sequential(*layers, nn.Linear(sizes[-1], outputs))
+
+    actor, critic = mlp(2), mlp(1)
+    params = [*actor.parameters(), *critic.parameters()]
+    optimizer = torch.optim.Adam(params, lr=1e-3, eps=1e-5)
+    n = hp["batch_size"]
+    x, target, value = torch.randn(n, 17), torch.randn(n, 2), torch.randn(n, 1)
+
+    def minibatch() -> int:
+        loss = (actor(x) - target).square().mean() + (critic(x) - value).square().mean()
+        optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(params, hp["max_grad_norm"])
+        optimizer.step()
+        return n
+
+    return _timed(minibatch, seconds) / hp["n_epochs"]
 
 
 def controllers(seconds: float) -> str:
@@ -241,7 +284,7 @@ def main() -> None:
     p.add_argument("--update-docs", action="store_true", help="replace the table on the docs page that holds it")
     p.add_argument("--sampling", action="store_true", help="samplers with the policy in the loop: SB3 and RLlib")
     p.add_argument("--controllers", action="store_true", help="the built-in controllers' time per control step")
-    p.add_argument("--training", action="store_true", help="PPO training end to end: the defaults and the fast preset")
+    p.add_argument("--training", action="store_true", help="PPO training end to end: the defaults and the presets")
     args = p.parse_args()
     results: dict[str, float] = {}
     if args.controllers:
