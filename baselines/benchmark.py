@@ -212,18 +212,19 @@ def update_floor(hp: dict[str, Any], inputs: int, seconds: float) -> float:
 
     act = activation(hp["policy_kwargs"].get("activation_fn", "tanh"))
 
-    def mlp(outputs: int) -> nn.Sequential:
-        sizes = [inputs, *hp["policy_kwargs"]["net_arch"]["pi"]]
+    def mlp(hidden: list[int], outputs: int) -> nn.Sequential:
+        sizes = [inputs, *hidden]
         layers: list[nn.Module] = []
         for a, b in zip(sizes, sizes[1:], strict=False):
             layers += [nn.Linear(a, b), act()]
         return nn.Sequential(*layers, nn.Linear(sizes[-1], outputs))
 
-    actor, critic = mlp(2), mlp(1)
+    arch = hp["policy_kwargs"]["net_arch"]
+    actor, critic = mlp(arch["pi"], 2), mlp(arch["vf"], 1)
     params = [*actor.parameters(), *critic.parameters()]
     optimizer = torch.optim.Adam(params, lr=1e-3, eps=1e-5)
     n = hp["batch_size"]
-    x, target, value = torch.randn(n, 17), torch.randn(n, 2), torch.randn(n, 1)
+    x, target, value = torch.randn(n, inputs), torch.randn(n, 2), torch.randn(n, 1)
 
     def minibatch() -> int:
         loss = (actor(x) - target).square().mean() + (critic(x) - value).square().mean()

@@ -28,6 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+from torch import nn
 
 import carfollow
 from carfollow.env import merge_sections
@@ -109,15 +110,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
 }
 
-#: Named configurations over ``DEFAULTS`` (``baselines/train.py --preset NAME``). ``fast``: PPO at
-#: the speed of the env. The defaults' learner dominates their time (2 x 256 networks, 80
-#: minibatches of 512 per 4096 samples); the observation has 17 entries and the command 2, so
-#: 2 x 64 networks suffice, and 128 envs of the native batch fill 8192-sample rollouts that 5
-#: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
-#: the larger step). About 48 k env-steps/s end to end on a 2-core AVX-512 machine, 6x the
-#: defaults, and 27 k, 7x, on a 2-core AVX2 one (``baselines/benchmark.py --training``); it
-#: learns the first 95 % of the defaults' score sooner, but levels off below it (docs: learned
-#: controllers).
+# The fast preset, which fast_wide varies (see PRESETS).
 _FAST: dict[str, Any] = {
     "n_envs": 128,
     "hyperparameters": {
@@ -128,12 +121,21 @@ _FAST: dict[str, Any] = {
         "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
     },
 }
+#: Named configurations over ``DEFAULTS`` (``baselines/train.py --preset NAME``). ``fast``: PPO at
+#: the speed of the env. The defaults' learner dominates their time (2 x 256 networks, 80
+#: minibatches of 512 per 4096 samples); the observation has 17 entries and the command 2, so
+#: 2 x 64 networks suffice, and 128 envs of the native batch fill 8192-sample rollouts that 5
+#: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
+#: the larger step). About 48 k env-steps/s end to end on a 2-core AVX-512 machine, 6x the
+#: defaults, and 27 k, 7x, on a 2-core AVX2 one (``baselines/benchmark.py --training``); it
+#: learns the first 95 % of the defaults' score sooner, but levels off below it (docs: learned
+#: controllers).
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
         "fast": _FAST,
         # The fast batch with 2 x 128 networks, at 0.7x its speed: over five seeds of 5 M steps
         # (about 4 min each on 2 AVX2 cores) its mean held-out score reaches the defaults',
-        # which the 2 x 64 networks' never does (docs: learned controllers).
+        # which the 2 x 64 networks never reach (docs: learned controllers).
         "fast_wide": merge_sections(
             _FAST, {"hyperparameters": {"policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]}}}}
         ),
@@ -232,19 +234,22 @@ def schedule(name: str, value: Any) -> Any:
 
 #: ``policy_kwargs.activation_fn`` by name, as a YAML file or ``--set`` gives it (SB3 takes the
 #: torch module class; tanh is its default for PPO).
-ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "silu")
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "leaky_relu": nn.LeakyReLU,
+    "silu": nn.SiLU,
+}
 
 
 def activation(value: Any) -> Any:
-    """The torch module class named ``value`` (one of ``ACTIVATIONS``), or ``value`` if it is one."""
+    """The torch module class named ``value`` (a key of ``ACTIVATIONS``), or ``value`` if it is one."""
     if isinstance(value, type):
         return value
-    import torch.nn as nn
-
-    classes = dict(zip(ACTIVATIONS, (nn.Tanh, nn.ReLU, nn.ELU, nn.LeakyReLU, nn.SiLU), strict=True))
-    if value not in classes:
+    if value not in ACTIVATIONS:
         raise ConfigError(f"policy_kwargs.activation_fn = {value!r}; allowed: {', '.join(ACTIVATIONS)}")
-    return classes[value]
+    return ACTIVATIONS[value]
 
 
 def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | None) -> Any:
