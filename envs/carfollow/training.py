@@ -133,7 +133,7 @@ _FAST: dict[str, Any] = {
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "ppo": {
         "fast": _FAST,
-        # The fast batch with 2 x 128 networks, at 0.7x its speed: over five seeds of 5 M steps
+        # The fast batch with 2 x 128 networks, at 0.7-0.8x its speed: over five seeds of 5 M steps
         # (about 4 min each on 2 AVX2 cores) its mean held-out score reaches the defaults',
         # which the 2 x 64 networks never reach (docs: learned controllers).
         "fast_wide": merge_sections(
