@@ -4,6 +4,8 @@ the split of a model's env kwargs into the agent's and the world's."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -173,6 +175,20 @@ def test_activations_are_taken_by_name_and_unknown_ones_are_refused() -> None:
     assert activation(nn.Tanh) is nn.Tanh
     with pytest.raises(ConfigError, match="policy_kwargs.activation_fn = 'sigmoid'; allowed: tanh, relu, elu"):
         activation("sigmoid")
+
+
+def test_learning_leaves_nothing_in_the_temporary_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    s = defaults("ppo", preset="fast")
+    s["hyperparameters"].update(n_steps=16, batch_size=32, n_epochs=1, policy_kwargs={"net_arch": [8]})
+    model = make_model(s, CarFollowSB3VecEnv.from_id(s["env"], 2, **s["env_kwargs"]), seed=0, tensorboard=None)
+    model.learn(total_timesteps=64)
+    model.learn(total_timesteps=32, reset_num_timesteps=False)
+    assert model.num_timesteps == 96
+    assert "train/policy_gradient_loss" in model.logger.name_to_value  # still recorded
+    assert list(tmp_path.iterdir()) == []  # SB3's own logger makes a folder here
 
 
 def test_held_out_conditions_lie_outside_the_suite_and_the_randomisation() -> None:

@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
@@ -262,7 +263,12 @@ def make_model(s: dict[str, Any], env: VecEnv, seed: int, tensorboard: str | Non
     if s["algo"] == "td3":
         std = hp.pop("action_noise_std", 0.1)
         hp["action_noise"] = NormalActionNoise(np.zeros(2), std * np.ones(2))
-    return ALGOS[s["algo"]]("MlpPolicy", env, seed=seed, verbose=0, tensorboard_log=tensorboard, device="cpu", **hp)
+    model = ALGOS[s["algo"]]("MlpPolicy", env, seed=seed, verbose=0, tensorboard_log=tensorboard, device="cpu", **hp)
+    if tensorboard is None:
+        # SB3's own logger writes nothing at verbose 0, but makes an empty folder in the system's
+        # temporary directory for each run; this one records the same values and makes none.
+        model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def eval_returns(spec: str, env_id: str, env_kwargs: dict[str, Any], episodes: int, policy: Any = None) -> np.ndarray:
