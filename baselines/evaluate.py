@@ -34,6 +34,7 @@ import numpy as np
 
 from carfollow import cluster
 from carfollow.benchmark import parse_policies
+from carfollow.cli import json_sections
 from carfollow.env import merge_sections
 from carfollow.evaluation import SEED0, TASKS
 from carfollow.metrics import METRICS, summarize
@@ -115,11 +116,13 @@ def main() -> None:
                    help="smc, idm, pd, random, recorded, PATH.zip, or 'LABEL=GLOB' (runs pooled)")  # fmt: skip
     p.add_argument("--episodes", type=int, default=50, help="held-out episodes (default 50)")
     p.add_argument("--env", help="play this id's episodes (seeds from 10000) instead of Random-v0 and the maneuvers")
-    p.add_argument("--env-kwargs", default="{}", help="JSON configuration sections merged over the env's")
+    p.add_argument(
+        "--env-kwargs", type=json_sections, default="{}", help="JSON configuration sections merged over the env's"
+    )
     p.add_argument("--out", type=Path, default=Path("results/eval"))
     p.add_argument("--ray", metavar="ADDRESS", help="play the episodes as Ray tasks: local, auto or ray://HOST:PORT")
     args = p.parse_args()
-    todo = tasks(args.env, json.loads(args.env_kwargs), args.episodes)
+    todo = tasks(args.env, args.env_kwargs, args.episodes)
     policies = parse_policies(args.policies)
     results = evaluate(policies, todo, args.ray)
     for name, runs in policies.items():

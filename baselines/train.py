@@ -36,6 +36,7 @@ from typing import Any
 import yaml
 
 import carfollow
+from carfollow.cli import json_sections
 from carfollow.conditions import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
 from carfollow.training import ALGOS, defaults, parse_value, train
@@ -58,7 +59,7 @@ def settings(args: argparse.Namespace) -> dict[str, Any]:
     if args.domain_randomization:
         s["env_kwargs"] = merge_sections(s["env_kwargs"], DOMAIN_RANDOMIZATION)
     if args.env_kwargs:
-        s["env_kwargs"] = merge_sections(s["env_kwargs"], json.loads(args.env_kwargs))
+        s["env_kwargs"] = merge_sections(s["env_kwargs"], args.env_kwargs)
     for item in args.set or []:
         key, _, value = item.partition("=")
         if not key or not _:
@@ -82,7 +83,11 @@ def main() -> None:
         action="store_true",
         help="train over the ranges that span the benchmark's conditions (carfollow.conditions.DOMAIN_RANDOMIZATION)",
     )
-    p.add_argument("--env-kwargs", help='JSON overrides of the env configuration, e.g. \'{"observation": "full"}\'')
+    p.add_argument(
+        "--env-kwargs",
+        type=json_sections,
+        help='JSON overrides of the env configuration, e.g. \'{"observation": "full"}\'',
+    )
     p.add_argument("--config", type=Path, help="YAML file with algo, env, n_envs, env_kwargs, hyperparameters")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one hyperparameter")
     p.add_argument("--out", type=Path, default=Path("runs/agent"), help="output directory")

@@ -41,6 +41,7 @@ from ray.rllib.utils.metrics import NUM_ENV_STEPS_SAMPLED_LIFETIME
 
 import carfollow
 from carfollow import cluster, rllib
+from carfollow.cli import json_sections
 from carfollow.conditions import DOMAIN_RANDOMIZATION
 from carfollow.env import merge_sections
 from carfollow.training import ENV_KWARGS, eval_returns, learning_curve, parse_value, reference_return
@@ -125,7 +126,7 @@ def main() -> None:
     p.add_argument("--multi-agent", action="store_true", help="every platoon follower an agent, one shared policy")
     p.add_argument("--python-loop", action="store_true", help="RLlib's loop over single envs, not the native batch")
     p.add_argument("--domain-randomization", action="store_true", help="as train.py's")
-    p.add_argument("--env-kwargs", help="JSON overrides of the env configuration")
+    p.add_argument("--env-kwargs", type=json_sections, help="JSON overrides of the env configuration")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override one config.training argument")
     p.add_argument("--out", type=Path, default=Path("runs/rllib"))
     p.add_argument("--eval-every", type=int, default=25_000, help="environment steps between evaluations")
@@ -136,7 +137,7 @@ def main() -> None:
     if args.domain_randomization:
         env_kwargs = merge_sections(env_kwargs, DOMAIN_RANDOMIZATION)
     if args.env_kwargs:
-        env_kwargs = merge_sections(env_kwargs, json.loads(args.env_kwargs))
+        env_kwargs = merge_sections(env_kwargs, args.env_kwargs)
     overrides = {}
     for item in args.set or []:
         key, sep, value = item.partition("=")

@@ -4,6 +4,7 @@ run learns to follow clearly better than a random policy."""
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 import carfollow
-from carfollow.cli import main
+from carfollow.cli import json_sections, main
 from carfollow.episode import run_episode
 from carfollow.policies import RandomPolicy, load_model
 
@@ -141,6 +142,20 @@ def test_benchmark_script_runs() -> None:
     r = _script("benchmark.py", "--seconds", "0.2")
     assert r.returncode == 0, r.stderr[-2000:]
     assert "native vector env, 1024 envs" in r.stdout and "highway-fast-v0" in r.stdout
+
+
+@pytest.mark.parametrize("script", ["train.py", "evaluate.py", "train_rllib.py"])
+def test_scripts_name_a_bad_env_kwargs_option(script: str) -> None:
+    r = _script(script, "--env-kwargs", "{observation: 1}")
+    assert r.returncode == 2 and not r.stdout, r.stderr[-2000:]
+    assert "error: argument --env-kwargs: not JSON (Expecting property name" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_env_kwargs_are_a_json_object() -> None:
+    with pytest.raises(argparse.ArgumentTypeError, match="expected a JSON object of configuration sections, got '.1.'"):
+        json_sections("[1]")
+    assert json_sections('{"observation": "full"}') == {"observation": "full"}
 
 
 def test_make_policy_rejects_unknown_names_and_missing_models() -> None:

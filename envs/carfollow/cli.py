@@ -225,6 +225,20 @@ def _cmd_traffic(args: argparse.Namespace) -> int:
     return 0
 
 
+def json_sections(raw: str) -> dict[str, Any]:
+    """An ``--env-kwargs`` value: a JSON object of configuration sections (an argparse ``type``,
+    so that bad JSON is a usage error naming the option, not a traceback)."""
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(
+            f'not JSON ({e}); expected an object of configuration sections, e.g. \'{{"observation": "full"}}\''
+        ) from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object of configuration sections, got {raw!r}")
+    return value
+
+
 def parse_set(items: list[str]) -> dict[str, Any]:
     """``["spacing.time_headway=0.6", "v2v.delay=0.1"]`` as configuration sections (values read
     as JSON, else as strings)."""
