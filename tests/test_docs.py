@@ -4,7 +4,13 @@ runs as written, in order, in a scratch copy of the project (later commands read
 ones wrote, as a user's would), and the site builds with warnings as errors (broken links and
 references, bad markup) from the package's own definitions. Only budgets shrink (steps,
 episodes, seconds, seeds, and the oracle's grid of conditions), by the substitutions below; no
-flag is added that a user would not type."""
+flag is added that a user would not type.
+
+The commands run in three parts of the site, each in a scratch copy of its own, so that the test
+run's workers can run them side by side: the pages up to the learned controllers (and the
+protocols, which evaluate them); the model-based references; and Ray, the paper's reproduction,
+speed and reliability. A part reads nothing another writes: a command that did would fail here,
+in a copy without it."""
 
 from __future__ import annotations
 
@@ -78,20 +84,33 @@ BUDGETS = {
 }
 #: Loops over training seeds run two of them (the benchmark aggregates over seeds).
 SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
-#: Commands that plan with the oracle in every episode get one: its budget grid (eight planners
-#: in three conditions, which also runs in its first condition only) and the benchmark with it,
-#: the longest commands here (the grid alone 20 min at one episode on a 2-core AVX2 machine).
-ONE_EPISODE = ("baselines/oracle_budget.py", "--policies smc oracle ")
+#: Commands that plan in every episode's steps get one: the oracle's budget grid (eight planners
+#: in three conditions, which also runs in its first condition only), the benchmarks with the
+#: oracle and with the MPC, the longest commands here (5, 9 and 11 min at one, one and two
+#: episodes on a 2-core AVX2 machine).
+ONE_EPISODE = ("baselines/oracle_budget.py", "--policies smc oracle ", "--policies smc mpc ")
 #: The documented build of the site.
 SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
 #: Commands that set up or are the test run itself, run by .ci/run before this test.
 SETUP = ("pip install", "bash .ci/run", "cargo test --workspace --release && python3 -m pytest")
 
 
-def commands() -> list[str]:
+#: The parts of the site whose commands run in a scratch copy each (about 17, 19 and 6 minutes on
+#: a 2-core AVX2 machine): every page not in a later part is in the first.
+LATER_PARTS = {
+    "model_based": ("model-based.md",),
+    "machines": ("ray.md", "reproduction.md", "performance.md", "reliability.md"),
+}
+PARTS = {
+    "learning": [p for p in PAGES if not any(p.name in names for names in LATER_PARTS.values())],
+    **{part: [p for p in PAGES if p.name in names] for part, names in LATER_PARTS.items()},
+}
+
+
+def commands(pages: list[Path] = PAGES) -> list[str]:
     """Every command of the pages' ```bash blocks, in reading order, continuation lines joined."""
     out = []
-    text = "\n".join(page.read_text() for page in PAGES)
+    text = "\n".join(page.read_text() for page in pages)
     for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
         for cmd in block.replace("\\\n", " ").splitlines():
             cmd = " ".join(cmd.split())
@@ -131,7 +150,19 @@ def test_the_docs_document_their_commands_in_bash_blocks() -> None:
     assert any(c.startswith("carfollow simulate") and "--gif docs/cut_in.gif" in c for c in cmds)
 
 
-def test_every_documented_command_runs_as_documented(tmp_path: Path) -> None:
+def test_the_parts_cover_every_page_once() -> None:
+    assert sorted(p for part in PARTS.values() for p in part) == sorted(PAGES)
+    assert all(len(PARTS[part]) == len(names) for part, names in LATER_PARTS.items())
+    # Ray's commands stop every Ray process on the machine (`ray stop`): they share a worker with
+    # the Ray tests (xdist_group "ray", here and in test_ray.py), never running beside them.
+    assert [part for part, pages in PARTS.items() if any(c.startswith("ray ") for c in commands(pages))] == ["machines"]
+
+
+@pytest.mark.parametrize(
+    "part", [pytest.param(part, marks=[pytest.mark.xdist_group("ray")] if part == "machines" else []) for part in PARTS]
+)
+def test_every_documented_command_runs_as_documented(part: str, tmp_path: Path) -> None:
+    pages = PARTS[part]
     work = tmp_path / "project"
     work.mkdir()
     # What the commands read from the project: the scripts, the README and the docs' sources
@@ -155,9 +186,10 @@ def test_every_documented_command_runs_as_documented(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "CARGO_TARGET_DIR": target}
     bin_dir = str(Path(sys.executable).parent)
     env["PATH"] = bin_dir + os.pathsep + env.get("PATH", "")
+    cmds = commands(pages)
     ran = []
     try:
-        for cmd in commands():
+        for cmd in cmds:
             if any(cmd.startswith(s) for s in SETUP):
                 # Only the part after the install runs here (the install is .ci/run's).
                 if cmd.startswith("pip install") and "&&" in cmd:
@@ -171,10 +203,10 @@ def test_every_documented_command_runs_as_documented(tmp_path: Path) -> None:
             )
             ran.append(cmd)
     finally:
-        if any(c.startswith("ray start") for c in commands()):
+        if any(c.startswith("ray start") for c in cmds):
             # The README's cluster stops itself with its last command; also when one before fails.
             subprocess.run(["ray", "stop", "--force"], env=env, capture_output=True, check=False)
-    assert len(ran) >= 10, ran
+    assert len(ran) >= 4, ran
 
 
 # -- the site --------------------------------------------------------------------------------
@@ -185,6 +217,7 @@ def test_every_documented_command_runs_as_documented(tmp_path: Path) -> None:
 #: sphinx, must not need any of them.
 EXTRA_IMPORTS = {
     "stable-baselines3": "stable_baselines3",
+    "torch": "torch",
     "rich": "rich",
     "tqdm": None,
     "pyyaml": None,  # MyST's own dependency
@@ -229,7 +262,7 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
     # packages cannot be imported), into a scratch directory (the generated pages go to
     # docs/generated, which git ignores).
     assert extras_beyond_docs() == set(EXTRA_IMPORTS), "name the import of every extra's requirement"
-    blocked = ",".join(sorted({m for m in EXTRA_IMPORTS.values() if m} | {"torch"}))
+    blocked = ",".join(sorted(m for m in EXTRA_IMPORTS.values() if m))
     out = tmp_path / "html"
     build = ["-W", "--keep-going", "-E", "-q", "-b", "html", "docs", str(out)]
     r = subprocess.run(

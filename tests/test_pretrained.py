@@ -8,10 +8,12 @@ import json
 import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from packaging.requirements import Requirement
 
 import carfollow
 from carfollow import benchmark
@@ -91,6 +93,11 @@ def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() ->
     # the capability the table names.
     import torch
 
+    # The kernels of the release the `rl` extra pins (another release's may round differently).
+    rl = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]["rl"]
+    pin = next(r for r in map(Requirement, rl) if r.name == "torch").specifier
+    release = torch.__version__.split("+")[0]
+    assert pin.contains(release), f"the tables are for torch{pin} (the rl extra's pin), not {release}"
     capability = torch.backends.cpu.get_cpu_capability()
     if capability not in MARKERS:
         pytest.skip(f"the page has no table for torch's {capability} kernels")

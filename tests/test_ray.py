@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 
 ray = pytest.importorskip("ray")
+#: On the worker of the docs' Ray commands, whose `ray stop` ends every Ray process on the machine.
+pytestmark = pytest.mark.xdist_group("ray")
 
 import carfollow  # noqa: E402
 from carfollow import benchmark, rllib  # noqa: E402
