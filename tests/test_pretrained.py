@@ -71,26 +71,33 @@ def test_the_simulate_command_takes_a_pretrained_spec(tmp_path: Path) -> None:
 PAGE = ROOT / "docs" / "learned.md"
 
 
-#: The page's table per torch CPU capability: torch's float32 kernels round differently with
-#: AVX-512 and AVX2, and a brittle policy's closed-loop episodes then part ways.
-MARKERS = {"AVX512": (BEGIN, END), "AVX2": ("<!-- pretrained-avx2:begin -->", "<!-- pretrained-avx2:end -->")}
+#: The page's tables: the training machine's, and torch 2.15's on AVX2 and AVX-512 CPUs alike. A
+#: brittle policy's closed-loop episodes part ways where float32 kernels round differently.
+TABLES = {
+    "the training machine": (BEGIN, END),
+    "torch 2.15": ("<!-- pretrained-torch-2.15:begin -->", "<!-- pretrained-torch-2.15:end -->"),
+}
 
 
-def docs_rows(capability: str) -> dict[str, list[str]]:
-    begin, end = MARKERS[capability]
-    text = PAGE.read_text()
-    block = text[text.index(begin) + len(begin) : text.index(end)]
-    rows = {}
-    for line in block.splitlines():
+def table_rows(text: str, specs: list[str]) -> dict[str, list[str]]:
+    """The rows of a markdown table (the score row and the failures row) of each spec."""
+    rows: dict[str, list[str]] = {}
+    for line in text.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if cells and cells[0].startswith("pretrained:"):
+        if cells and cells[0] in specs:
             rows.setdefault(cells[0], []).append(" | ".join(cells[1:]))
-    return rows
+    return {spec: r[:2] for spec, r in rows.items()}
+
+
+def docs_rows(table: str, specs: list[str]) -> dict[str, list[str]]:
+    begin, end = TABLES[table]
+    text = PAGE.read_text()
+    return table_rows(text[text.index(begin) + len(begin) : text.index(end)], specs)
 
 
 def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() -> None:
-    # The documented command, run in-process: every score and failure count, exactly, on a CPU of
-    # the capability the table names.
+    # The documented command, run in-process: every score and failure count, exactly as one of
+    # the page's tables gives them, on a CPU whose kernels the page has seen.
     import torch
 
     # The kernels of the release the `rl` extra pins (another release's may round differently).
@@ -99,21 +106,15 @@ def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() ->
     release = torch.__version__.split("+")[0]
     assert pin.contains(release), f"the tables are for torch{pin} (the rl extra's pin), not {release}"
     capability = torch.backends.cpu.get_cpu_capability()
-    if capability not in MARKERS:
+    if capability not in ("AVX2", "AVX512"):
         pytest.skip(f"the page has no table for torch's {capability} kernels")
     specs = [f"pretrained:{n}" for n in NAMES]
     data = benchmark.run(benchmark.parse_policies(specs), n_episodes=20, progress=False)
-    md = benchmark.markdown(data)
-    got: dict[str, list[str]] = {}
-    for line in md.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if cells and cells[0] in specs:
-            got.setdefault(cells[0], []).append(" | ".join(cells[1:]))
-    want = docs_rows(capability)
-    assert set(want) == set(specs)
-    for spec in specs:
-        # The score row and the failures row, as the page shows them.
-        assert got[spec][:2] == want[spec], spec
+    got = table_rows(benchmark.markdown(data), specs)
+    tables = {table: docs_rows(table, specs) for table in TABLES}
+    assert all(set(rows) == set(specs) for rows in tables.values())
+    assert tables["the training machine"] != tables["torch 2.15"]
+    assert got in tables.values(), "\n".join(f"{spec}: {got[spec]}" for spec in specs)
     command = "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr --episodes 20"
     assert re.search(re.escape(command), PAGE.read_text())
 
