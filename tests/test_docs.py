@@ -3,7 +3,7 @@ site's reading order. Their Python examples run as written, every shell command 
 runs as written, in order, in a scratch copy of the project (later commands read what earlier
 ones wrote, as a user's would), and the site builds with warnings as errors (broken links and
 references, bad markup) from the package's own definitions. Only budgets shrink (steps,
-episodes, seconds, seeds, and the oracle's grid of conditions), by the substitutions below; no
+episodes, seconds, seeds, and the conditions the planners play), by the substitutions below; no
 flag is added that a user would not type.
 
 The commands run in three parts of the site, each in a scratch copy of its own, so that the test
@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 from test_trajectories import highd_recording
+
+from carfollow.conditions import CONDITIONS
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -85,9 +87,10 @@ BUDGETS = {
 #: Loops over training seeds run two of them (the benchmark aggregates over seeds).
 SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
 #: Commands that plan in every episode's steps get one: the oracle's budget grid (eight planners
-#: in three conditions, which also runs in its first condition only), the benchmarks with the
-#: oracle and with the MPC, the longest commands here (5, 9 and 11 min at one, one and two
-#: episodes on a 2-core AVX2 machine).
+#: in three conditions, which also runs in its first condition only) and the benchmarks with the
+#: oracle and with the MPC (5, 9 and 16 min at one episode in every condition on a 2-core AVX2
+#: machine), which also play the suite's first condition only (``--conditions``, as a user
+#: picks conditions): the same code paths, a tenth of the planning.
 ONE_EPISODE = ("baselines/oracle_budget.py", "--policies smc oracle ", "--policies smc mpc ")
 #: The documented build of the site.
 SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
@@ -126,6 +129,8 @@ def shrink(cmd: str) -> str:
     if any(name in cmd for name in ONE_EPISODE):
         cmd = re.sub(r"--episodes \S+", "--episodes 1", cmd)
         cmd = re.sub(r"--conditions (\S+)(?: (?!-)\S+)*", r"--conditions \1", cmd)
+        if cmd.startswith("carfollow benchmark") and "--conditions" not in cmd:
+            cmd += f" --conditions {next(iter(CONDITIONS))}"
     # criterion's own check mode: every benchmark compiled and run once, without the minutes of
     # measurement.
     if cmd.startswith("cargo bench"):
