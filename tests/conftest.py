@@ -1,11 +1,19 @@
-"""Shared fixtures: the registered ids and a headless matplotlib."""
+"""Shared fixtures: the registered ids, a headless matplotlib, and one torch thread per worker."""
 
 from __future__ import annotations
+
+import os
 
 import matplotlib
 import pytest
 
 matplotlib.use("Agg")
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One worker per core (pyproject's addopts): torch's default of a thread per core in each
+    # worker, and in the commands a worker runs, puts two threads on every core, and small
+    # networks' kernels then wait on each other's threads. Set before anything imports torch.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import carfollow  # noqa: E402  (registers the ids)
 
