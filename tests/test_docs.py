@@ -98,8 +98,8 @@ SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
 SETUP = ("pip install", "bash .ci/run", "cargo test --workspace --release && python3 -m pytest")
 
 
-#: The parts of the site whose commands run in a scratch copy each (about 17, 19 and 6 minutes on
-#: a 2-core AVX2 machine): every page not in a later part is in the first.
+#: The parts of the site whose commands run in a scratch copy each (the run's longest tests, which
+#: its --durations report lists): every page not in a later part is in the first.
 LATER_PARTS = {
     "model_based": ("model-based.md",),
     "machines": ("ray.md", "reproduction.md", "performance.md", "reliability.md"),
