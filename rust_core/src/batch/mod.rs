@@ -321,13 +321,19 @@ impl Batch {
                     .map_err(|e| Error::State(format!("cannot start {threads} threads: {e}")))?,
             ),
         };
-        // Each configuration validated once: a batch of envs sharing one checks it once.
-        for (i, c) in cfgs.iter().enumerate() {
-            if i == 0 || *c != cfgs[i - 1] {
-                c.validate()?;
+        // Each configuration validated once and held once: the envs of a run of equal ones share
+        // it (one copy in cache, however many envs).
+        let mut shared: Vec<Arc<Config>> = Vec::with_capacity(cfgs.len());
+        for c in cfgs {
+            match shared.last() {
+                Some(last) if **last == *c => shared.push(Arc::clone(last)),
+                _ => {
+                    c.validate()?;
+                    shared.push(Arc::new(c.clone()));
+                }
             }
         }
-        let tasks = cfgs.iter().zip(seeds).map(|(c, &s)| Task::from_valid(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
+        let tasks = shared.into_iter().zip(seeds).map(|(c, &s)| Task::from_shared(c, trajectories.clone(), s)).collect::<Result<Vec<_>>>()?;
         Ok(Self { blocks: Block::all(tasks), n: cfgs.len(), obs_len: layout.len(), rows: rows as usize, workers })
     }
 

@@ -65,6 +65,15 @@ impl LeaderModel {
         }
     }
 
+    /// [`LeaderModel::heading`] (exactly the same), a scripted path's step found from a
+    /// `previous` sample near it.
+    pub fn heading_from(&self, t: f64, st: &LeaderState, previous: &HeadingSample) -> HeadingSample {
+        match self {
+            Self::Scripted(p) => p.heading.at_from(st.s, previous.index),
+            Self::Recorded(r) => r.at(t, 0).1,
+        }
+    }
+
     /// Everything the plant knows about the leader's motion at time `t` in state `st`.
     pub fn kinematics(&self, t: f64, st: &LeaderState) -> LeaderKinematics {
         match self {

@@ -302,21 +302,30 @@ impl HeadingProfile {
     /// Heading and derivatives at travelled distance `s`.
     #[inline]
     pub fn at(&self, s: f64) -> HeadingSample {
-        self.sample(s, None)
+        self.sample(s, None, None)
+    }
+
+    /// [`HeadingProfile::at`] (exactly the same), finding the step from `hint`, the step index
+    /// of a sample near `s`, where it still holds.
+    #[inline]
+    pub fn at_from(&self, s: f64, hint: usize) -> HeadingSample {
+        self.sample(s, Some(hint), None)
     }
 
     /// [`HeadingProfile::at`], taking the trigonometry inside a step from a nearby sample
     /// of the same step by [`sin_cos_near`] (to rounding); exact evaluation otherwise.
     #[inline]
     pub fn at_near(&self, s: f64, base: &HeadingSample) -> HeadingSample {
-        self.sample(s, Some(base))
+        self.sample(s, Some(base.index), Some(base))
     }
 
-    fn sample(&self, s: f64, base: Option<&HeadingSample>) -> HeadingSample {
+    /// The sample at `s`: the step found from `hint` where it holds, the trigonometry from
+    /// `base` where given.
+    fn sample(&self, s: f64, hint: Option<usize>, base: Option<&HeadingSample>) -> HeadingSample {
         let steps = &self.steps;
-        // The number of steps begun at s; a nearby base usually knows it already.
-        let i = match base {
-            Some(b) if (b.index == 0 || steps[b.index - 1].start <= s) && steps.get(b.index).is_none_or(|n| s < n.start) => b.index,
+        // The number of steps begun at s; a nearby sample usually knows it already.
+        let i = match hint {
+            Some(h) if h <= steps.len() && (h == 0 || steps[h - 1].start <= s) && steps.get(h).is_none_or(|n| s < n.start) => h,
             _ => steps.partition_point(|st| st.start <= s),
         };
         if i == 0 {
@@ -648,6 +657,21 @@ mod tests {
         for s in [0.0, 61.0, 75.0, 90.0, 200.0] {
             let x = h.at(s);
             assert!((x.sin - x.psi.sin()).abs() < 1e-16 && (x.cos - x.psi.cos()).abs() < 1e-16);
+        }
+    }
+
+    #[test]
+    fn a_hinted_sample_is_the_exact_one_whatever_the_hint() {
+        let mut steps = HeadingProfile::lane_change(10.0, 100.0, -3.5).unwrap().to_vec();
+        steps.push(HeadingStep { start: 120.0, length: 40.0, delta: 0.4, kind: StepKind::Curve });
+        let h = HeadingProfile::new(steps).unwrap();
+        let n = h.steps.len();
+        for s in [0.0, 10.0, 55.5, 100.0, 110.0, 119.999, 120.0, 140.0, 160.0, 500.0] {
+            let exact = h.at(s);
+            // Right, stale, out-of-range hints alike give the exact sample, bit for bit.
+            for hint in 0..n + 3 {
+                assert_eq!(h.at_from(s, hint), exact, "s = {s}, hint = {hint}");
+            }
         }
     }
 

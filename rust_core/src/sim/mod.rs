@@ -39,7 +39,7 @@ use crate::sensing::observer::{Estimates, ObserverLanes, ObserverParams, Observe
 use crate::sensing::target::TargetParams;
 use crate::sensing::sensors::{Measurement, Sensors};
 use crate::sensing::v2v::{V2vLink, V2vParams};
-use crate::sim::platoon::FollowerParams;
+use crate::sim::platoon::{FollowerParams, PerFollower};
 use crate::sim::traffic::Car;
 
 /// Simulation and control rates.
@@ -216,17 +216,17 @@ struct Env {
     /// The segment of a recorded leader's trajectory reached (a search hint).
     hint: usize,
     /// Its followers' cars, front to back.
-    models: Vec<VehicleModel>,
+    models: PerFollower<VehicleModel>,
     /// Its followers' sensors (the readings of ideal ones are the rows' `held`).
-    sensors: Vec<Sensors>,
+    sensors: PerFollower<Sensors>,
     /// Its followers' actuators (their lag states are the rows' `lag`).
-    actuators: Vec<Actuators>,
+    actuators: PerFollower<Actuators>,
     /// Its followers' V2V links.
-    v2v: Vec<Option<V2vLink>>,
+    v2v: PerFollower<Option<V2vLink>>,
     /// Its followers' observers' gains (their states are the rows').
-    observers: Vec<Observers>,
+    observers: PerFollower<Observers>,
     /// Whether each follower's actuators are ideal (the paper's: the plant sees the command).
-    ideal: Vec<bool>,
+    ideal: PerFollower<bool>,
     /// The scenario's other cars ahead, advanced lane by lane.
     traffic: Vec<Car>,
     /// Which car ahead the first follower tracks ([`Truth::target`]).
@@ -342,7 +342,7 @@ impl Sim {
 
     /// A one-env sim of `models` (one per follower, `ideal` where its actuators are) in state
     /// `st`.
-    fn of_state(p: &SimParams, models: Vec<VehicleModel>, ideal: Vec<bool>, st: SimState) -> Self {
+    fn of_state(p: &SimParams, models: PerFollower<VehicleModel>, ideal: PerFollower<bool>, st: SimState) -> Self {
         let f = &st.followers;
         let t = st.step as f64 * p.timing.physics_dt();
         let traffic = st.scenario.traffic.iter().zip(&st.traffic).map(|(c, s)| Car { st: *s, h: c.path.heading.at(s.s), v: c.path.speed.at(t).0 }).collect();
@@ -517,13 +517,13 @@ impl<L: Real> Sim<L> {
     fn measurable(&self, leaders: &Leaders<L>, i: usize, vxl: L) -> Measurement<L> {
         let r = &self.rows[i];
         let f = &r.vehicle;
-        let (lp, lr, vxl) = if i == 0 {
-            (leaders.pose, leaders.lr, vxl)
+        // The car in front's pose read in place (the leaders' lane group is not copied).
+        let (rel, vxl) = if i == 0 {
+            (geometry_between(&pose_of(f, r.trig), r.lf, &leaders.pose, leaders.lr), vxl)
         } else {
             let q = &self.rows[i - 1];
-            (pose_of(&q.vehicle, q.trig), q.lr, q.vehicle.vx)
+            (geometry_between(&pose_of(f, r.trig), r.lf, &pose_of(&q.vehicle, q.trig), q.lr), q.vehicle.vx)
         };
-        let rel = geometry_between(&pose_of(f, r.trig), r.lf, &lp, lr);
         Measurement { vxl, vxs: f.vx, psi_s: f.psi, rs: f.r, vys: f.vy, dxr: rel.dxr, dyr: rel.dyr, psi_r: rel.psi_r }
     }
 }
@@ -623,7 +623,7 @@ impl<L: Stepped> Sim<L> {
         for j in (0..w).filter(|&j| L::mask_lane(active, j)) {
             let env = &mut self.envs[j];
             env.leader = self.leaders.lane(j).0;
-            env.heading = env.scenario.leader.heading(env.step as f64 * self.dt, &env.leader);
+            env.heading = env.scenario.leader.heading_from(env.step as f64 * self.dt, &env.leader, &env.heading);
             for (car, c) in env.traffic.iter_mut().zip(&env.scenario.traffic) {
                 car.h = c.path.heading.at(car.st.s);
             }
@@ -696,17 +696,19 @@ impl<L: Real> Sim<L> {
         }
         let (leaders, vxl) = if TRAFFIC { self.aim(self.leaders(), vxl) } else { (self.leaders(), vxl) };
         for i in 0..self.len() {
-            let truth = self.measurable(&leaders, i, vxl);
+            // The true values, replaced in the lanes whose sensors are not ideal (written in
+            // place: a lane group's reading is half a kilobyte).
+            self.rows[i].held = self.measurable(&leaders, i, vxl);
             let row = &mut self.rows[i];
-            let mut held = truth;
             let noisy = !row.ideal_sensors & active;
             if L::any(noisy) {
                 for j in (0..w).filter(|&j| L::mask_lane(noisy, j)) {
                     let env = &mut self.envs[j];
-                    held.set_lane(j, &env.sensors[i].measure(&truth.lane(j), env.step));
+                    let read = env.sensors[i].measure(&row.held.lane(j), env.step);
+                    row.held.set_lane(j, &read);
                 }
             }
-            row.held = held;
+            let held = &row.held;
             row.observers.update((held.dxr, held.dyr, held.psi_r), dt);
         }
         if self.envs.iter().any(|e| e.v2v[0].is_some()) {

@@ -15,6 +15,10 @@ use crate::model::pose::Pose;
 use crate::model::vehicle::{FRONT_OVERHANG, REAR_OVERHANG, VehicleOverrides, VehicleParams, VehicleState};
 use crate::sensing::sensors::SensorParams;
 
+/// Something per follower of an env, held inline for a pair: a batch of a thousand pairs reads
+/// each env's parts from one place instead of a heap block per part.
+pub type PerFollower<T> = smallvec::SmallVec<[T; 1]>;
+
 /// Most followers in one platoon.
 pub const MAX_FOLLOWERS: u32 = 64;
 

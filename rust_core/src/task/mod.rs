@@ -17,6 +17,7 @@ pub mod termination;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
+use smallvec::smallvec;
 
 use crate::control::autopilot::{AutopilotSteering, Pilot, steer_on_trail};
 use crate::control::smc::{ControllerInput, ControllerState};
@@ -31,7 +32,7 @@ use crate::model::vehicle::{Command, VehicleParams, VehicleState};
 use crate::sensing::lane::{LaneCamera, LaneReading};
 use crate::sensing::sensors::Measurement;
 use crate::road::RoadOutline;
-use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, line_up};
+use crate::sim::platoon::{FollowerParams, MAX_FOLLOWERS, PerFollower, line_up};
 use crate::sim::{Lane, Sim, SimState, Truth};
 use crate::task::action::{action_to_command, command_to_action};
 use crate::task::episode::{Draw, EpisodeState, FollowerEpisode, noise_seed, nominal_vehicle};
@@ -84,33 +85,36 @@ pub struct Task {
 /// scratch. Its functions read the cars from lane `j` of a [`Sim`] of any number type.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct TaskCore {
-    /// The configuration as given (validated once, when the task was made).
-    cfg: Config,
-    /// The configuration the episode runs: `cfg` with the first follower's and the road's draws.
-    episode: Config,
+    /// The configuration as given (validated once, when the task was made), shared by the
+    /// envs of a batch made from one and by every episode a task restarts: one copy in cache
+    /// for a thousand envs, and none made per reset.
+    cfg: Arc<Config>,
+    /// The configuration the episode runs: `cfg` with the first follower's and the road's draws
+    /// (out of line: a step reads it only for autopilots' trails).
+    episode: Box<Config>,
     /// Where recorded leaders come from (the trajectory scenario).
     trajectories: Option<Arc<TrajectorySet>>,
     /// Each follower's physical parameters this episode.
-    params: Vec<EpisodeParams>,
+    params: PerFollower<EpisodeParams>,
     st: EpisodeState,
     /// The sim's truths now (derived, kept to spare recomputing them per step).
-    truth: Vec<Truth>,
+    truth: PerFollower<Truth>,
     /// The controllers of the followers no agent drives.
-    pilots: Vec<Option<Pilot>>,
+    pilots: PerFollower<Option<Pilot>>,
     /// The residual base controllers under the agents' actions (`residual`), per follower.
-    bases: Vec<Option<Pilot>>,
+    bases: PerFollower<Option<Pilot>>,
     /// The safety filters on the agents' commands (`safety`), per follower; empty without the
     /// section.
-    filters: Vec<Option<SafetyFilter>>,
+    filters: PerFollower<Option<SafetyFilter>>,
     /// What each follower's filter did in the current step, `[active, correction]` (scratch;
     /// empty without filters).
-    filtered: Vec<[f64; 2]>,
+    filtered: PerFollower<[f64; 2]>,
     /// The commands of the current step (scratch).
-    cmds: Vec<Command>,
+    cmds: PerFollower<Command>,
     /// Each follower's action, controller state and steering before the current step (scratch).
-    plan: Vec<Plan>,
+    plan: PerFollower<Plan>,
     /// Each follower's string term of the reward (scratch).
-    string: Vec<f64>,
+    string: PerFollower<f64>,
 }
 
 /// What a step does for one follower, decided before anything moves.
@@ -149,8 +153,13 @@ impl Task {
     /// [`Task::with_trajectories`] for a configuration validated already (a batch of envs
     /// sharing one validates it once).
     pub fn from_valid(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
-        let draw = Draw::new(cfg, seed);
-        let scenario = draw.scenario(cfg, trajectories.as_ref(), seed)?;
+        Self::from_shared(Arc::new(cfg.clone()), trajectories, seed)
+    }
+
+    /// [`Task::from_valid`] on a configuration shared with other tasks.
+    pub(crate) fn from_shared(cfg: Arc<Config>, trajectories: Option<Arc<TrajectorySet>>, seed: u64) -> Result<Self> {
+        let draw = Draw::new(&cfg, seed);
+        let scenario = draw.scenario(&cfg, trajectories.as_ref(), seed)?;
         TaskCore::start(cfg, trajectories, draw, scenario, seed)
     }
 
@@ -158,7 +167,7 @@ impl Task {
     pub fn with_scenario(cfg: &Config, scenario: Scenario, seed: u64) -> Result<Self> {
         cfg.validate()?;
         scenario.validate("scenario")?;
-        TaskCore::start(cfg, None, Draw::new(cfg, seed), scenario, seed)
+        TaskCore::start(Arc::new(cfg.clone()), None, Draw::new(cfg, seed), scenario, seed)
     }
 
     /// The task of `core` over `sim`.
@@ -336,7 +345,7 @@ impl Task {
             return Err(Error::State("the state's controllers differ from this env's (another platoon.agent_index, controller or steering)".into()));
         }
         let draw = Draw::new(&core.cfg, st.episode.seed);
-        if draw.episode == core.episode && (0..n).all(|i| draw.followers[i].vehicle == *self.sim.vehicle(i)) {
+        if draw.episode == *core.episode && (0..n).all(|i| draw.followers[i].vehicle == *self.sim.vehicle(i)) {
             self.sim.set_state(st.sim)?;
         } else {
             // Another episode's draw of the randomised parameters; nothing changes on an error.
@@ -344,9 +353,9 @@ impl Task {
             let mut sim = Sim::new(&draw.episode.sim_params(), &draw.followers, &starts, st.sim.scenario.clone(), 0)?;
             sim.set_state(st.sim)?;
             self.sim = sim;
-            core.episode = draw.episode;
+            *core.episode = draw.episode;
         }
-        core.params = draw.params;
+        core.params = draw.params.into_iter().collect();
         core.st = st.episode;
         self.sim.truths(&mut core.truth);
         Ok(())
@@ -392,7 +401,7 @@ pub(crate) fn check_actions(actions: &[[f64; 2]], agents: u64, done: bool, env: 
 
 impl TaskCore {
     /// The start of an episode of `scenario` with the draws `draw` of `seed`.
-    fn start(cfg: &Config, trajectories: Option<Arc<TrajectorySet>>, draw: Draw, scenario: Scenario, seed: u64) -> Result<Task> {
+    fn start(cfg: Arc<Config>, trajectories: Option<Arc<TrajectorySet>>, draw: Draw, scenario: Scenario, seed: u64) -> Result<Task> {
         let Draw { episode, followers: params, params: drawn } = draw;
         let sim_params = episode.sim_params();
         let first = scenario.follower_start;
@@ -407,13 +416,13 @@ impl TaskCore {
         };
         let sim = Sim::new(&sim_params, &params, &starts, scenario, noise_seed(seed))?;
         let n = sim.len();
-        let mut truth = vec![Truth::default(); n];
+        let mut truth: PerFollower<Truth> = smallvec![Truth::default(); n];
         sim.truths(&mut truth);
-        let pilots: Vec<Option<Pilot>> = (0..n).map(|i| Self::pilot(cfg, i)).collect();
-        let bases: Vec<Option<Pilot>> = (0..n).map(|i| Self::base(cfg, i)).collect();
-        let filters: Vec<Option<SafetyFilter>> =
-            if cfg.safety.is_some() { (0..n).map(|i| Self::filter(cfg, i)).collect::<Result<_>>()? } else { Vec::new() };
-        let filtered = vec![[0.0; 2]; filters.len()];
+        let pilots: PerFollower<Option<Pilot>> = (0..n).map(|i| Self::pilot(&cfg, i)).collect();
+        let bases: PerFollower<Option<Pilot>> = (0..n).map(|i| Self::base(&cfg, i)).collect();
+        let filters: PerFollower<Option<SafetyFilter>> =
+            if cfg.safety.is_some() { (0..n).map(|i| Self::filter(&cfg, i)).collect::<Result<_>>()? } else { PerFollower::new() };
+        let filtered = smallvec![[0.0; 2]; filters.len()];
         let followers = (0..n)
             .map(|i| FollowerEpisode {
                 last_action: [0.0; 2],
@@ -436,26 +445,26 @@ impl TaskCore {
         };
         let st = EpisodeState { seed, done: false, followers, trails };
         let core = Self {
-            cfg: cfg.clone(),
-            episode,
+            cfg,
+            episode: Box::new(episode),
             trajectories,
-            params: drawn,
+            params: drawn.into_iter().collect(),
             st,
             truth,
             pilots,
             bases,
             filters,
             filtered,
-            cmds: vec![Command::default(); n],
-            plan: vec![Plan::default(); n],
-            string: vec![0.0; n],
+            cmds: smallvec![Command::default(); n],
+            plan: smallvec![Plan::default(); n],
+            string: smallvec![0.0; n],
         };
         Ok(Task { core, sim })
     }
 
     /// A new episode of the same configuration with `seed`.
     pub(crate) fn restart(&self, seed: u64) -> Result<Task> {
-        Task::from_valid(&self.cfg, self.trajectories.clone(), seed)
+        Task::from_shared(Arc::clone(&self.cfg), self.trajectories.clone(), seed)
     }
 
     /// The controller of follower `i`, if no agent drives it: `platoon.controller` on the car it
