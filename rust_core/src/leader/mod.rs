@@ -70,7 +70,7 @@ impl LeaderModel {
     pub fn heading_from(&self, t: f64, st: &LeaderState, previous: &HeadingSample) -> HeadingSample {
         match self {
             Self::Scripted(p) => p.heading.at_from(st.s, previous.index),
-            Self::Recorded(r) => r.at(t, 0).1,
+            Self::Recorded(_) => self.heading(t, st),
         }
     }
 
