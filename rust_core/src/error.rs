@@ -138,8 +138,9 @@ impl fmt::Display for Interval {
     }
 }
 
-/// Checks `value` against `allowed`; the error names `prefix.name`.
-pub fn check(prefix: &str, name: &str, value: f64, allowed: Interval) -> Result<()> {
+/// Checks `value` against `allowed`; the error names `prefix.name` (formatted only then: pass an
+/// indexed name as `format_args!`, not `&format!`, which would build it for every value checked).
+pub fn check(prefix: &str, name: impl fmt::Display, value: f64, allowed: Interval) -> Result<()> {
     if allowed.contains(value) {
         Ok(())
     } else {
@@ -153,7 +154,7 @@ pub fn inconsistent(prefix: &str, name: &str, reason: impl Into<String>) -> Erro
 }
 
 /// `prefix.name`, or `name` alone at the top level.
-pub fn join(prefix: &str, name: &str) -> String {
+pub fn join(prefix: &str, name: impl fmt::Display) -> String {
     if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") }
 }
 

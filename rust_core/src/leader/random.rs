@@ -85,8 +85,8 @@ impl Default for RandomScenarioParams {
 }
 
 fn check_range(prefix: &str, name: &str, (lo, hi): (f64, f64), allowed: Interval) -> Result<()> {
-    check(prefix, &format!("{name}[0]"), lo, allowed)?;
-    check(prefix, &format!("{name}[1]"), hi, allowed)?;
+    check(prefix, format_args!("{name}[0]"), lo, allowed)?;
+    check(prefix, format_args!("{name}[1]"), hi, allowed)?;
     if lo > hi {
         return Err(inconsistent(prefix, name, format!("lower bound {lo} exceeds upper bound {hi}")));
     }
@@ -95,7 +95,7 @@ fn check_range(prefix: &str, name: &str, (lo, hi): (f64, f64), allowed: Interval
 
 fn check_weights(prefix: &str, name: &str, w: (f64, f64, f64)) -> Result<()> {
     for (i, v) in [w.0, w.1, w.2].into_iter().enumerate() {
-        check(prefix, &format!("{name}[{i}]"), v, Interval::closed(0.0, 1e3))?;
+        check(prefix, format_args!("{name}[{i}]"), v, Interval::closed(0.0, 1e3))?;
     }
     if w.0 + w.1 + w.2 <= 0.0 {
         return Err(inconsistent(prefix, name, "weights must not all be zero"));

@@ -268,7 +268,7 @@ impl Scenario {
         let f = &self.follower_start;
         check(prefix, "follower_start.vx", f.vx, Interval::closed(0.0, 100.0))?;
         for (n, v) in [("x", f.x), ("y", f.y), ("psi", f.psi), ("vy", f.vy), ("r", f.r)] {
-            check(prefix, &format!("follower_start.{n}"), v, Interval::FINITE)?;
+            check(prefix, format_args!("follower_start.{n}"), v, Interval::FINITE)?;
         }
         if !self.traffic.is_empty() && self.leader.scripted().is_none() {
             return Err(inconsistent(prefix, "traffic", "other cars run beside a scripted leader only"));

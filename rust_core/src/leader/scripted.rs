@@ -64,8 +64,8 @@ impl SpeedProfile {
             return Err(inconsistent(prefix, "knots", "needs at least one knot"));
         }
         for (i, &(t, v)) in self.knots.iter().enumerate() {
-            check(prefix, &format!("knots[{i}].time"), t, Interval::closed(0.0, 1e6))?;
-            check(prefix, &format!("knots[{i}].speed"), v, Interval::closed(0.0, 100.0))?;
+            check(prefix, format_args!("knots[{i}].time"), t, Interval::closed(0.0, 1e6))?;
+            check(prefix, format_args!("knots[{i}].speed"), v, Interval::closed(0.0, 100.0))?;
             if i > 0 && t <= self.knots[i - 1].0 {
                 return Err(inconsistent(prefix, &format!("knots[{i}].time"), "knot times must increase strictly"));
             }
@@ -275,9 +275,9 @@ impl HeadingProfile {
     pub fn validate(&self, prefix: &str) -> Result<()> {
         let mut end = f64::NEG_INFINITY;
         for (i, st) in self.steps.iter().enumerate() {
-            check(prefix, &format!("steps[{i}].start"), st.start, Interval::closed(0.0, 1e7))?;
-            check(prefix, &format!("steps[{i}].length"), st.length, Interval::closed(1.0, 1e5))?;
-            check(prefix, &format!("steps[{i}].delta"), st.delta, Interval::closed(-TAU, TAU))?;
+            check(prefix, format_args!("steps[{i}].start"), st.start, Interval::closed(0.0, 1e7))?;
+            check(prefix, format_args!("steps[{i}].length"), st.length, Interval::closed(1.0, 1e5))?;
+            check(prefix, format_args!("steps[{i}].delta"), st.delta, Interval::closed(-TAU, TAU))?;
             if st.start < end {
                 return Err(inconsistent(prefix, &format!("steps[{i}].start"), "steps must be sorted and must not overlap"));
             }

@@ -164,8 +164,8 @@ impl EpisodeParams {
 
 fn check_range(p: &str, name: &str, range: Option<(f64, f64)>, allowed: Interval) -> Result<()> {
     let Some((lo, hi)) = range else { return Ok(()) };
-    check(p, &format!("{name}[0]"), lo, allowed)?;
-    check(p, &format!("{name}[1]"), hi, allowed)?;
+    check(p, format_args!("{name}[0]"), lo, allowed)?;
+    check(p, format_args!("{name}[1]"), hi, allowed)?;
     if lo > hi {
         return Err(inconsistent(p, name, format!("low {lo} exceeds high {hi}")));
     }
