@@ -3,8 +3,8 @@ site's reading order. Their Python examples run as written, every shell command 
 runs as written, in order, in a scratch copy of the project (later commands read what earlier
 ones wrote, as a user's would), and the site builds with warnings as errors (broken links and
 references, bad markup) from the package's own definitions. Only budgets shrink (steps,
-episodes, seconds, seeds, and the conditions the planners play), by the substitutions below; no
-flag is added that a user would not type.
+episodes, seconds, seeds, and the conditions and tests the planners play), by the substitutions
+below; no flag is added that a user would not type.
 
 The commands run in three parts of the site, each in a scratch copy of its own, so that the test
 run's workers can run them side by side: the pages up to the learned controllers (and the
@@ -77,7 +77,7 @@ BUDGETS = {
     "--timesteps": "3000",
     "--eval-every": "1500",
     "--checkpoint-every": "1500",
-    "--episodes": "2",
+    "--episodes": "1",
     "--duration": "150",
     "--seconds": "0.2",
     "--steps": "20000",
@@ -92,10 +92,18 @@ SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
 #: machine), which also play the suite's first condition only (``--conditions``, as a user
 #: picks conditions): the same code paths, a tenth of the planning.
 ONE_EPISODE = ("baselines/oracle_budget.py", "--policies smc oracle ", "--policies smc mpc ")
+#: The test protocols' command with the MPC among its policies (52 tests, 4.6 min of which for
+#: the MPC on a 2-core AVX-512 machine) plays the cut-in tests only (``--protocols``, as a user
+#: picks tests): the MPC through a target switch, every other policy and protocol in the other
+#: protocol command of the page.
+PLANNED_PROTOCOLS = ("carfollow protocol", " mpc ", "cut_in")
 #: The documented build of the site.
 SPHINX = "python -m sphinx -W --keep-going -b html docs docs/_build/html"
 #: Commands that set up or are the test run itself, run by .ci/run before this test.
 SETUP = ("pip install", "bash .ci/run", "cargo test --workspace --release && python3 -m pytest")
+#: Commands that a test of their own runs as documented, with the install they document: the
+#: site's build (test_the_site_builds_with_warnings_as_errors), not twice.
+OWN_TEST = (SPHINX,)
 
 
 #: The parts of the site whose commands run in a scratch copy each (the run's longest tests, which
@@ -131,6 +139,9 @@ def shrink(cmd: str) -> str:
         cmd = re.sub(r"--conditions (\S+)(?: (?!-)\S+)*", r"--conditions \1", cmd)
         if cmd.startswith("carfollow benchmark") and "--conditions" not in cmd:
             cmd += f" --conditions {next(iter(CONDITIONS))}"
+    start, planner, protocols = PLANNED_PROTOCOLS
+    if cmd.startswith(start) and planner in cmd and "--protocols" not in cmd:
+        cmd += f" --protocols {protocols}"
     # criterion's own check mode: every benchmark compiled and run once, without the minutes of
     # measurement.
     if cmd.startswith("cargo bench"):
@@ -153,6 +164,12 @@ def test_the_docs_document_their_commands_in_bash_blocks() -> None:
     # The site's build, and the front page's picture.
     assert f'pip install ".[docs]" && {SPHINX}' in cmds
     assert any(c.startswith("carfollow simulate") and "--gif docs/cut_in.gif" in c for c in cmds)
+    # The shrinking rules still find what they shrink: the planners' commands, and the other
+    # protocol command, which plays every protocol.
+    protocols = [shrink(c) for c in cmds if c.startswith("carfollow protocol")]
+    assert sum(c.endswith(f"--protocols {PLANNED_PROTOCOLS[2]}") for c in protocols) == 1, protocols
+    assert any("--protocols" not in c for c in protocols), protocols
+    assert sum(any(name in c for name in ONE_EPISODE) for c in cmds) == len(ONE_EPISODE), ONE_EPISODE
 
 
 def test_the_parts_cover_every_page_once() -> None:
@@ -163,16 +180,12 @@ def test_the_parts_cover_every_page_once() -> None:
     assert [part for part, pages in PARTS.items() if any(c.startswith("ray ") for c in commands(pages))] == ["machines"]
 
 
-@pytest.mark.parametrize(
-    "part", [pytest.param(part, marks=[pytest.mark.xdist_group("ray")] if part == "machines" else []) for part in PARTS]
-)
-def test_every_documented_command_runs_as_documented(part: str, tmp_path: Path) -> None:
-    pages = PARTS[part]
+def scratch_copy(tmp_path: Path) -> Path:
+    """What the commands read from the project: the scripts, the README and the docs' sources
+    (which `baselines/benchmark.py --update-docs` rewrites and the docs build reads: the copy's,
+    not ours)."""
     work = tmp_path / "project"
     work.mkdir()
-    # What the commands read from the project: the scripts, the README and the docs' sources
-    # (which `baselines/benchmark.py --update-docs` rewrites and the docs build reads: the
-    # copy's, not ours).
     shutil.copytree(ROOT / "baselines", work / "baselines")
     shutil.copy(ROOT / "README.md", work / "README.md")
     shutil.copy(ROOT / "CHANGELOG.md", work / "CHANGELOG.md")
@@ -180,9 +193,19 @@ def test_every_documented_command_runs_as_documented(part: str, tmp_path: Path) 
     # A clone's .gitignore (what `ray job submit --working-dir .` leaves out of the upload).
     shutil.copy(ROOT / ".gitignore", work / ".gitignore")
     # The cargo commands build the project's own crate (into its target directory, which the
-    # test run has already built), and write their outputs into the scratch copy.
+    # test run has already built), and write their outputs into the scratch copy; the site's
+    # configuration reference reads the crate's sources.
     for name in ("Cargo.toml", "Cargo.lock", "rust_core"):
         (work / name).symlink_to(ROOT / name)
+    return work
+
+
+@pytest.mark.parametrize(
+    "part", [pytest.param(part, marks=[pytest.mark.xdist_group("ray")] if part == "machines" else []) for part in PARTS]
+)
+def test_every_documented_command_runs_as_documented(part: str, tmp_path: Path) -> None:
+    pages = PARTS[part]
+    work = scratch_copy(tmp_path)
     # A small recording in highD's layout for the README's import command (the dataset itself is
     # licensed, not shipped).
     (work / "data").mkdir()
@@ -201,6 +224,8 @@ def test_every_documented_command_runs_as_documented(part: str, tmp_path: Path) 
                     cmd = cmd.split("&&", 1)[1].strip()
                 else:
                     continue
+            if cmd in OWN_TEST:
+                continue
             run = shrink(cmd)
             r = subprocess.run(["bash", "-c", run], cwd=work, env=env, capture_output=True, text=True, timeout=1800)
             assert r.returncode == 0, (
@@ -235,17 +260,16 @@ EXTRA_IMPORTS = {
     "pettingzoo": "pettingzoo",
     "ray": "ray",
 }
-#: Runs sphinx with the extras' packages unimportable, as in an install of the docs extra alone.
+#: A sitecustomize that makes the extras' packages unimportable (their names in
+#: CARFOLLOW_BLOCKED), as in an install of the docs extra alone.
 WITHOUT_EXTRAS = """
-import importlib.abc, sys
-blocked = set(sys.argv.pop(1).split(","))
+import importlib.abc, os, sys
+blocked = set(os.environ["CARFOLLOW_BLOCKED"].split(","))
 class NotInstalled(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in blocked:
             raise ImportError(f"No module named {name!r} (not in the docs extra)")
 sys.meta_path.insert(0, NotInstalled())
-from sphinx.cmd.build import main
-sys.exit(main(sys.argv[1:]))
 """
 
 
@@ -263,17 +287,21 @@ def extras_beyond_docs() -> set[str]:
 
 
 def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
-    # The documented build with the install it documents (the docs extra: the optional extras'
-    # packages cannot be imported), into a scratch directory (the generated pages go to
-    # docs/generated, which git ignores).
+    # The documented build, as documented, with the install it documents (the docs extra: the
+    # optional extras' packages cannot be imported), in a scratch copy of the project (the
+    # generated pages go to its docs/generated).
     assert extras_beyond_docs() == set(EXTRA_IMPORTS), "name the import of every extra's requirement"
+    work = scratch_copy(tmp_path)
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(WITHOUT_EXTRAS)
     blocked = ",".join(sorted(m for m in EXTRA_IMPORTS.values() if m))
-    out = tmp_path / "html"
-    build = ["-W", "--keep-going", "-E", "-q", "-b", "html", "docs", str(out)]
-    r = subprocess.run(
-        [sys.executable, "-c", WITHOUT_EXTRAS, blocked, *build], cwd=ROOT, capture_output=True, text=True
-    )
+    path = os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "PYTHONPATH": path, "CARFOLLOW_BLOCKED": blocked}
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    r = subprocess.run(["bash", "-c", SPHINX], cwd=work, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-5000:]
+    out = work / "docs" / "_build" / "html"
     import carfollow
 
     for env_id in carfollow.ENV_IDS:
@@ -285,7 +313,7 @@ def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
             assert f">{section}<" in html, (env_id, section)
         assert ".gif" in html, env_id
     # The generated pages' examples run too.
-    for page in sorted((DOCS / "generated").rglob("*.md")):
+    for page in sorted((work / "docs" / "generated").rglob("*.md")):
         for i, code in enumerate(re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)):
             exec(compile("import gymnasium as gym\nimport carfollow\n" + code, f"{page.name} block {i}", "exec"), {})
     reference = (out / "generated" / "configuration.html").read_text()
