@@ -79,13 +79,13 @@ impl<L: Real> Default for LeaderLanes<L> {
 
 /// `sin_cos_near(x, x0, trig)` where `valid`, `trig` elsewhere (whose lanes hold no angle of
 /// their own: they must not send every lane to the exact function).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn near<L: Real>(x: L, x0: L, trig: (L, L), valid: L::Mask) -> (L, L) {
     sin_cos_near(L::select(valid, x, x0), x0, trig)
 }
 
 /// Sets lane `j` of a mask.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn set_mask<L: Real>(m: &mut L::Mask, j: usize, v: bool) {
     let old = *m;
     *m = L::mask_from_fn(|k| if k == j { v } else { L::mask_lane(old, k) });
@@ -197,14 +197,14 @@ impl<L: Real> LeaderLanes<L> {
     }
 
     /// Position `(x, y)` and heading `(psi, sin, cos)` of every lane's leader.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn pose(&self) -> (L, L, L, L, L) {
         (self.x, self.y, self.h.psi, self.h.sin, self.h.cos)
     }
 
     /// The heading sample at distance `s` inside the cached step, near `b` (where `valid`):
     /// [`crate::leader::scripted::HeadingProfile::at_near`]'s arithmetic.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sample(&self, s: L, b: &Heading<L>, valid: L::Mask) -> Heading<L> {
         let u = (s - self.start) * self.inv_len;
         let (su, cu) = near(L::splat(TAU) * u, L::splat(TAU) * b.u, (b.su, b.cu), valid);
@@ -233,7 +233,7 @@ impl<L: Real> LeaderLanes<L> {
     /// Advances the lanes in `active` from their times `t` by `dt` where they can
     /// ([`LeaderPath::advance`], exactly); returns the speeds at `t + dt` and the active lanes
     /// left to advance lane by lane (their state untouched).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn advance(&mut self, t: L, dt: f64, active: L::Mask) -> (L, L::Mask) {
         let (zero, one) = (L::splat(0.0), L::splat(1.0));
         let t1 = t + L::splat(dt);

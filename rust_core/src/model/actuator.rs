@@ -17,7 +17,7 @@ use crate::model::vehicle::Command;
 /// One physics step of the lags (and the steering's rate limit) in every lane from `applied`
 /// towards `u`: `T += g (u - T)`, and the steering's change clamped to `step_max` (infinite:
 /// unlimited).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn lag<L: Real>(applied: &Command<L>, u: &Command<L>, gain: &Command<L>, step_max: L) -> Command<L> {
     let torque = applied.torque + gain.torque * (u.torque - applied.torque);
     let step = gain.steering * (u.steering - applied.steering);

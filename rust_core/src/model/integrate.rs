@@ -15,11 +15,11 @@ pub trait Integrable<L: Real>: Copy {
 }
 
 impl<const N: usize> Integrable<f64> for SVector<f64, N> {
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn add_scaled(&self, k: &Self, h: f64) -> Self {
         self + k * h
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn rk4_sum(&self, k1: &Self, k2: &Self, k3: &Self, k4: &Self, w: f64) -> Self {
         self + (k1 + (k2 + k3) * 2.0 + k4) * w
     }
@@ -34,14 +34,14 @@ pub trait Field<S> {
 }
 
 impl<S, F: Fn(f64, &S) -> S> Field<S> for F {
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn at(&self, t: f64, x: &S) -> S {
         self(t, x)
     }
 }
 
 /// One classical Runge-Kutta step of `x' = f(t, x)` from `t` to `t + dt`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn rk4<L: Real, S: Integrable<L>>(f: &impl Field<S>, t: f64, x: &S, dt: f64) -> S {
     let h = 0.5 * dt;
     let k1 = f.at(t, x);

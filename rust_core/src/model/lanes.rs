@@ -9,6 +9,11 @@
 //! [`Lanes`] is a plain array whose operations are element-wise loops: compiled inside a
 //! function cloned for the CPU's widest instruction set (`multiversion`, in the batch), they
 //! become AVX-512 or AVX2 instructions; on other CPUs, SSE2 or the scalar fallback.
+//!
+//! The physics' small functions are `inline(always)` in optimized builds only
+//! (`cfg_attr(not(debug_assertions), ..)`): unoptimized, forced inlining gives every temporary of
+//! a lane group's control period its own stack slot, a 2.5 MB frame for the batch's physics, more
+//! than the 2 MB stack of a test's or rayon's thread.
 
 use std::fmt::Debug;
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
@@ -59,12 +64,12 @@ pub trait Real:
     /// `sin` and `cos` per lane, as `f64::sin_cos` computes them.
     fn sin_cos(self) -> (Self, Self);
     /// [`atan`] per lane (one branch of it where the number is one lane, the same bits).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn atan_poly(self) -> Self {
         atan_select(self)
     }
     /// [`sin`] per lane (likewise).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sin_poly(self) -> Self {
         sin_select(self)
     }
@@ -83,14 +88,14 @@ pub trait Real:
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
 
     /// `f64::clamp` per lane (NaN stays NaN), without its panic on a reversed range.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn clamp(self, lo: Self, hi: Self) -> Self {
         let r = Self::select(self.lt(lo), lo, self);
         Self::select(r.gt(hi), hi, r)
     }
 
     /// The sign with `sgn(0) = 0`, as the sliding-mode laws use it (NaN gives 0).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sgn(self) -> Self {
         let zero = Self::splat(0.0);
         Self::select(self.gt(zero), Self::splat(1.0), Self::select(self.lt(zero), Self::splat(-1.0), zero))
@@ -101,67 +106,67 @@ impl Real for f64 {
     type Mask = bool;
     const LANES: usize = 1;
 
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn splat(v: f64) -> Self {
         v
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
         f(0)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn lane(self, _i: usize) -> f64 {
         self
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn set_lane(&mut self, _i: usize, v: f64) {
         *self = v;
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> bool {
         f(0)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn mask_lane(m: bool, _i: usize) -> bool {
         m
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn any(m: bool) -> bool {
         m
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn all(m: bool) -> bool {
         m
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn max(self, o: Self) -> Self {
         f64::max(self, o)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn min(self, o: Self) -> Self {
         f64::min(self, o)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn abs(self) -> Self {
         f64::abs(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn ceil(self) -> Self {
         f64::ceil(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn floor(self) -> Self {
         f64::floor(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn copysign(self, sign: Self) -> Self {
         f64::copysign(self, sign)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sin_cos(self) -> (Self, Self) {
         f64::sin_cos(self)
     }
@@ -173,27 +178,27 @@ impl Real for f64 {
     fn sin_poly(self) -> Self {
         sin_one(self)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn lt(self, o: Self) -> bool {
         self < o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn le(self, o: Self) -> bool {
         self <= o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn gt(self, o: Self) -> bool {
         self > o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn ge(self, o: Self) -> bool {
         self >= o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn ne(self, o: Self) -> bool {
         self != o
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn select(m: bool, a: Self, b: Self) -> Self {
         if m { a } else { b }
     }
@@ -233,7 +238,7 @@ macro_rules! lane_binop {
     ($trait:ident, $f:ident, $op:tt) => {
         impl<const W: usize> $trait for Lanes<W> {
             type Output = Self;
-            #[inline(always)]
+            #[cfg_attr(not(debug_assertions), inline(always))]
             fn $f(self, o: Self) -> Self {
                 Self(std::array::from_fn(|i| self.0[i] $op o.0[i]))
             }
@@ -247,7 +252,7 @@ lane_binop!(Div, div, /);
 
 impl<const W: usize> Neg for Lanes<W> {
     type Output = Self;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn neg(self) -> Self {
         Self(std::array::from_fn(|i| -self.0[i]))
     }
@@ -257,7 +262,7 @@ macro_rules! mask_binop {
     ($trait:ident, $f:ident, $op:tt) => {
         impl<const W: usize> $trait for LaneMask<W> {
             type Output = Self;
-            #[inline(always)]
+            #[cfg_attr(not(debug_assertions), inline(always))]
             fn $f(self, o: Self) -> Self {
                 Self(std::array::from_fn(|i| self.0[i] $op o.0[i]))
             }
@@ -269,22 +274,22 @@ mask_binop!(BitOr, bitor, |);
 
 impl<const W: usize> Not for LaneMask<W> {
     type Output = Self;
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn not(self) -> Self {
         Self(std::array::from_fn(|i| !self.0[i]))
     }
 }
 
 impl<const W: usize> Lanes<W> {
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn map(self, f: impl Fn(f64) -> f64) -> Self {
         Self(std::array::from_fn(|i| f(self.0[i])))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn zip(self, o: Self, f: impl Fn(f64, f64) -> f64) -> Self {
         Self(std::array::from_fn(|i| f(self.0[i], o.0[i])))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn cmp(self, o: Self, f: impl Fn(f64, f64) -> bool) -> LaneMask<W> {
         LaneMask(std::array::from_fn(|i| if f(self.0[i], o.0[i]) { u64::MAX } else { 0 }))
     }
@@ -294,92 +299,92 @@ impl<const W: usize> Real for Lanes<W> {
     type Mask = LaneMask<W>;
     const LANES: usize = W;
 
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn splat(v: f64) -> Self {
         Self([v; W])
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
         Self(std::array::from_fn(f))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn lane(self, i: usize) -> f64 {
         self.0[i]
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn set_lane(&mut self, i: usize, v: f64) {
         self.0[i] = v;
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn mask_from_fn(mut f: impl FnMut(usize) -> bool) -> LaneMask<W> {
         LaneMask(std::array::from_fn(|i| if f(i) { u64::MAX } else { 0 }))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn mask_lane(m: LaneMask<W>, i: usize) -> bool {
         m.0[i] != 0
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn any(m: LaneMask<W>) -> bool {
         m.0.iter().fold(0, |a, &b| a | b) != 0
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn all(m: LaneMask<W>) -> bool {
         m.0.iter().fold(u64::MAX, |a, &b| a & b) != 0
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn max(self, o: Self) -> Self {
         self.zip(o, f64::max)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn min(self, o: Self) -> Self {
         self.zip(o, f64::min)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn abs(self) -> Self {
         self.map(f64::abs)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn ceil(self) -> Self {
         self.map(f64::ceil)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn floor(self) -> Self {
         self.map(f64::floor)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sqrt(self) -> Self {
         self.map(f64::sqrt)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn copysign(self, sign: Self) -> Self {
         self.zip(sign, f64::copysign)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn sin_cos(self) -> (Self, Self) {
         let (s, c) = sin_cos_each(&self.0);
         (Self(s), Self(c))
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn lt(self, o: Self) -> LaneMask<W> {
         self.cmp(o, |a, b| a < b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn le(self, o: Self) -> LaneMask<W> {
         self.cmp(o, |a, b| a <= b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn gt(self, o: Self) -> LaneMask<W> {
         self.cmp(o, |a, b| a > b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn ge(self, o: Self) -> LaneMask<W> {
         self.cmp(o, |a, b| a >= b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn ne(self, o: Self) -> LaneMask<W> {
         self.cmp(o, |a, b| a != b)
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn select(m: LaneMask<W>, a: Self, b: Self) -> Self {
         Self(std::array::from_fn(|i| f64::from_bits((a.0[i].to_bits() & m.0[i]) | (b.0[i].to_bits() & !m.0[i]))))
     }
@@ -401,7 +406,7 @@ fn sin_cos_each<const W: usize>(x: &[f64; W]) -> ([f64; W], [f64; W]) {
 pub type Wide = Lanes<WIDTH>;
 
 /// `p[0] x^n + ... + p[n]` by Horner's rule.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn horner<L: Real>(x: L, p: &[f64]) -> L {
     p[1..].iter().fold(L::splat(p[0]), |acc, &c| acc * x + L::splat(c))
 }
@@ -465,20 +470,20 @@ const ATAN_MOREBITS: f64 = 6.123233995736765886130e-17;
 /// The arctangent, as a lane polynomial (Cephes' `atan`: three ranges, a (4, 5) rational
 /// approximation; within 2 ulp of libm's): the friction tires' Magic Formula runs it in every
 /// lane at once, where libm's would run lane by lane.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn atan<L: Real>(x: L) -> L {
     x.atan_poly()
 }
 
 /// The sine, as a lane polynomial (Cephes' `sin`: reduction by multiples of pi/4 in three
 /// parts, degree-6 polynomials; within 2 ulp of libm's for |x| below 1e4).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn sin<L: Real>(x: L) -> L {
     x.sin_poly()
 }
 
 /// [`atan`] with every range computed and the lane's picked.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn atan_select<L: Real>(x: L) -> L {
     let a = x.abs();
     let big = a.gt(L::splat(ATAN_T3P8));
@@ -491,7 +496,7 @@ fn atan_select<L: Real>(x: L) -> L {
 }
 
 /// [`atan`] of `x` from its range's reduced argument `t`, offset `y0` and correction `more`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn atan_tail<L: Real>(x: L, t: L, y0: L, more: L) -> L {
     const P: [f64; 5] = [-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1, -1.228866684490136173410e2, -6.485021904942025371773e1];
     const Q: [f64; 6] = [1.0, 2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2, 4.853903996359136964868e2, 1.945506571482613964425e2];
@@ -502,7 +507,7 @@ fn atan_tail<L: Real>(x: L, t: L, y0: L, more: L) -> L {
 }
 
 /// [`sin`] with both polynomials computed and the lane's picked.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn sin_select<L: Real>(x: L) -> L {
     let a = x.abs();
     let mut j = (a * L::splat(SIN_FOPI)).floor();
@@ -520,7 +525,7 @@ fn sin_select<L: Real>(x: L) -> L {
 }
 
 /// The cosine (`cosine`) or sine polynomial of `|x| = a` reduced by `j` eighths of a turn.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn sin_tail<L: Real>(a: L, j: L, cosine: bool) -> L {
     const S: [f64; 6] = [1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6, -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1];
     const C: [f64; 6] = [-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7, 2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2];

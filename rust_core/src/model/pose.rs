@@ -4,7 +4,7 @@
 use crate::model::lanes::Real;
 
 /// Wraps an angle to (-pi, pi].
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn wrap_angle<L: Real>(a: L) -> L {
     use std::f64::consts::{PI, TAU};
     let inside = a.gt(L::splat(-PI)) & a.le(L::splat(PI));
@@ -14,7 +14,7 @@ pub fn wrap_angle<L: Real>(a: L) -> L {
 /// `sin` and `cos` of `psi` from those of a nearby `psi0` (`|psi - psi0| < 0.02`), to machine
 /// precision by Taylor series of the difference; farther away, directly. RK4's stages move
 /// the heading by `r dt` only, so this saves most trigonometry in the hot loop.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn sin_cos_near<L: Real>(psi: L, psi0: L, (s0, c0): (L, L)) -> (L, L) {
     let d = psi - psi0;
     // Horner with multiplications only (divisions would dominate the hot loop).

@@ -77,7 +77,7 @@ impl Default for Adhesion {
 
 /// Fiala's brush model: lateral force of an axle of cornering stiffness `c` [N/rad] at slip
 /// `a` under load `fz` [N] on friction `mu`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn fiala<L: Real>(a: L, c: L, fz: L, mu: L) -> L {
     let zero = L::splat(0.0);
     let limit = mu * fz;
@@ -91,7 +91,7 @@ pub fn fiala<L: Real>(a: L, c: L, fz: L, mu: L) -> L {
 /// The simplified Magic Formula: lateral force at slip `a` under load `fz` [N], its stiffness
 /// at zero slip fixed to `c` [N/rad], on a road of adhesion `(mu, C, E)`. Its arctangents and
 /// sine are lane polynomials ([`crate::model::lanes::atan`], [`crate::model::lanes::sin`]).
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn pacejka<L: Real>(a: L, c: L, fz: L, (mu, cs, e): (L, L, L)) -> L {
     let zero = L::splat(0.0);
     let d = mu * fz;
@@ -101,7 +101,7 @@ pub fn pacejka<L: Real>(a: L, c: L, fz: L, (mu, cs, e): (L, L, L)) -> L {
 }
 
 /// Pure-slip lateral force of one axle under `model`, on a road of adhesion `(mu, C, E)`.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn lateral_force<L: Real>(model: TireModel, a: L, c: L, fz: L, adhesion: (L, L, L)) -> L {
     match model {
         TireModel::Linear => c * a,
@@ -112,7 +112,7 @@ pub fn lateral_force<L: Real>(model: TireModel, a: L, c: L, fz: L, adhesion: (L,
 
 /// The friction ellipse: the fraction `sqrt(1 - u^2)` of its lateral force an axle keeps while
 /// using the fraction `u` (in [-1, 1]) of its friction longitudinally.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn ellipse_derate<L: Real>(u: L) -> L {
     (L::splat(1.0) - u * u).max(L::splat(0.0)).sqrt()
 }

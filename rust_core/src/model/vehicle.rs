@@ -210,13 +210,13 @@ impl VehicleState {
 
 impl<L: Real> VehicleState<L> {
     /// Lane `i`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn lane(&self, i: usize) -> VehicleState {
         VehicleState { x: self.x.lane(i), y: self.y.lane(i), psi: self.psi.lane(i), vx: self.vx.lane(i), vy: self.vy.lane(i), r: self.r.lane(i) }
     }
 
     /// Sets lane `i`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn set_lane(&mut self, i: usize, s: &VehicleState) {
         self.x.set_lane(i, s.x);
         self.y.set_lane(i, s.y);
@@ -228,11 +228,11 @@ impl<L: Real> VehicleState<L> {
 }
 
 impl<L: Real> Integrable<L> for VehicleState<L> {
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn add_scaled(&self, k: &Self, h: L) -> Self {
         Self { x: self.x + k.x * h, y: self.y + k.y * h, psi: self.psi + k.psi * h, vx: self.vx + k.vx * h, vy: self.vy + k.vy * h, r: self.r + k.r * h }
     }
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn rk4_sum(&self, k1: &Self, k2: &Self, k3: &Self, k4: &Self, w: L) -> Self {
         let two = L::splat(2.0);
         let f = |x: L, a: L, b: L, c: L, d: L| x + (a + (b + c) * two + d) * w;
@@ -249,13 +249,13 @@ impl<L: Real> Integrable<L> for VehicleState<L> {
 
 impl<L: Real> Command<L> {
     /// Lane `i`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn lane(&self, i: usize) -> Command {
         Command { torque: self.torque.lane(i), steering: self.steering.lane(i) }
     }
 
     /// Sets lane `i`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn set_lane(&mut self, i: usize, c: &Command) {
         self.torque.set_lane(i, c.torque);
         self.steering.set_lane(i, c.steering);
@@ -290,7 +290,7 @@ impl Canonical {
 impl<L: Real> Canonical<L> {
     /// Longitudinal acceleration `vx'` under torque `tc`, with the standstill rule: rolling
     /// resistance and brakes hold a stopped car but never push it backwards.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn vx_dot(&self, vx: L, tc: L) -> L {
         let a = self.f0 + self.g0 * tc;
         standstill(vx, a)
@@ -298,7 +298,7 @@ impl<L: Real> Canonical<L> {
 }
 
 /// `a`, except 0 for a stopped car (`vx <= 0`) that `a` would push backwards.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn standstill<L: Real>(vx: L, a: L) -> L {
     let zero = L::splat(0.0);
     L::select(vx.le(zero) & a.lt(zero), zero, a)
@@ -403,7 +403,7 @@ impl<L: Real> Plant<L> {
     /// Above `low_speed` this is exactly the paper's linear-tire model (with `g2 = 2 cf lf / Iz`,
     /// not the printed `lr`). It is what model-based controllers believe, whatever the plant's
     /// tires.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn canonical(&self, vx: L, vy: L, r: L) -> Canonical<L> {
         let inv_vxe = L::splat(1.0) / vx.max(self.low_speed);
         let rho = (vx * self.inv_low_speed).clamp(L::splat(0.0), L::splat(1.0));
@@ -422,7 +422,7 @@ impl<L: Real> Plant<L> {
     /// The time derivative of state `s` under `cmd`, given `(sin psi, cos psi)`: eq. (1)-(3) (or
     /// the friction tires' forces) plus the global-frame kinematics `X' = vx cos psi - vy sin
     /// psi`, `Y' = vx sin psi + vy cos psi`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn derivative(&self, s: &VehicleState<L>, trig: (L, L), cmd: &Command<L>) -> VehicleState<L> {
         match self.tires {
             Tires::All(TireModel::Linear) => self.derivative_linear(s, trig, cmd),
@@ -436,7 +436,7 @@ impl<L: Real> Plant<L> {
     }
 
     /// The paper's linear tires, in the canonical form.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn derivative_linear(&self, s: &VehicleState<L>, (sin, cos): (L, L), cmd: &Command<L>) -> VehicleState<L> {
         let c = self.canonical(s.vx, s.vy, s.r);
         VehicleState {
@@ -454,7 +454,7 @@ impl<L: Real> Plant<L> {
     /// the axles in proportion to their loads (an ideal brake balance and all-wheel drive), the
     /// loads shift by `Fx h / L`, and each axle's lateral force is derated by the friction
     /// ellipse. Slip angles and the low-speed fade are the linear model's.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn tire_forces(&self, model: TireModel, s: &VehicleState<L>, cmd: &Command<L>) -> TireForces<L> {
         let inv_vxe = L::splat(1.0) / s.vx.max(self.low_speed);
         let rho = (s.vx * self.inv_low_speed).clamp(L::splat(0.0), L::splat(1.0));
@@ -477,7 +477,7 @@ impl<L: Real> Plant<L> {
 
     /// The plant with friction tires: [`Plant::tire_forces`], with rolling resistance, drag and
     /// the standstill rule of the linear model.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn derivative_friction(&self, model: TireModel, s: &VehicleState<L>, (sin, cos): (L, L), cmd: &Command<L>) -> VehicleState<L> {
         let f = self.tire_forces(model, s, cmd);
         let ax = (f.fx.0 + f.fx.1) * self.inv_mass - self.trr_ieff - self.drag_long * s.vx * s.vx.abs() * self.inv_mass + s.vy * s.r;
@@ -495,7 +495,7 @@ impl<L: Real> Plant<L> {
     /// `s.psi` (exact): the stages' trigonometry from it by [`sin_cos_near`]. Returns the new
     /// state, never reversing (a car braking to a stop stays stopped, MODEL.md "Low speed"),
     /// and the trigonometry of its heading from `trig` likewise.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn step(&self, s: &VehicleState<L>, trig: (L, L), cmd: &Command<L>, dt: f64) -> (VehicleState<L>, (L, L)) {
         let psi0 = s.psi;
         let mut next = rk4(&Stage { plant: self, psi0, trig, cmd }, 0.0, s, dt);
@@ -515,7 +515,7 @@ struct Stage<'a, L: Real> {
 }
 
 impl<L: Real> Field<VehicleState<L>> for Stage<'_, L> {
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn at(&self, _t: f64, x: &VehicleState<L>) -> VehicleState<L> {
         self.plant.derivative(x, sin_cos_near(x.psi, self.psi0, self.trig), self.cmd)
     }
@@ -575,19 +575,19 @@ impl VehicleModel {
     }
 
     /// Eq. (4) at body speeds `(vx, vy, r)` ([`Plant::canonical`]).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn canonical(&self, vx: f64, vy: f64, r: f64) -> Canonical {
         self.plant.canonical(vx, vy, r)
     }
 
     /// The time derivative of `s` under `cmd`, given `(sin psi, cos psi)` ([`Plant::derivative`]).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn derivative(&self, s: &VehicleState, trig: (f64, f64), cmd: &Command) -> VehicleState {
         self.plant.derivative(s, trig, cmd)
     }
 
     /// The tire forces of friction tires ([`Plant::tire_forces`]).
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn tire_forces(&self, model: TireModel, s: &VehicleState, cmd: &Command) -> TireForces {
         self.plant.tire_forces(model, s, cmd)
     }

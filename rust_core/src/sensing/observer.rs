@@ -227,13 +227,13 @@ impl<L: Real> Channel<L> {
     }
 
     /// The derivative estimate.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn v_hat(&self) -> L {
         self.v_hat
     }
 
     /// Where the derivative estimate is converged.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn converged(&self) -> L::Mask {
         self.converged
     }
@@ -251,7 +251,7 @@ impl<L: Real> Channel<L> {
 
     /// One step of length `dt` with the measurement `y` (sec. III's sub-optimal algorithm, the
     /// switching of every lane a mask); returns the derivative estimate.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn update(&mut self, g: &Gains<L>, y: L, dt: f64) -> L {
         let (zero, dt) = (L::splat(0.0), L::splat(dt));
         let e = y - self.y_hat;
@@ -384,7 +384,7 @@ impl<L: Real> ObserverLanes<L> {
     }
 
     /// One step with new measurements `(dxr, dyr, psi_r)`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn update(&mut self, (dxr, dyr, psi_r): (L, L, L), dt: f64) {
         self.channels[0].update(&self.gains[0], dxr, dt);
         self.channels[1].update(&self.gains[1], dyr, dt);

@@ -55,13 +55,13 @@ impl<L: Real> Measurement<L> {
     }
 
     /// Lane `i`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn lane(&self, i: usize) -> Measurement {
         Measurement::from_array(self.to_array().map(|v| v.lane(i)))
     }
 
     /// Sets lane `i`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn set_lane(&mut self, i: usize, m: &Measurement) {
         let mut a = self.to_array();
         for (v, x) in a.iter_mut().zip(m.to_array()) {

@@ -513,7 +513,7 @@ impl<L: Real> Sim<L> {
 
     /// The true values of follower `i`'s measured signals in every lane; `vxl` the leaders'
     /// speeds.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn measurable(&self, leaders: &Leaders<L>, i: usize, vxl: L) -> Measurement<L> {
         let r = &self.rows[i];
         let f = &r.vehicle;
@@ -639,7 +639,7 @@ impl<L: Stepped> Sim<L> {
 
 impl<L: Real> Sim<L> {
     /// The control period's physics steps of the lanes in `active`.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn run(&mut self, active: L::Mask) {
         // Compiled twice: without other cars ahead (every scenario but the protocols with
         // traffic) the physics steps hold no trace of them.
@@ -656,7 +656,7 @@ impl<L: Real> Sim<L> {
 
     /// One physics step of every lane (the own parts of the lanes in `active` only); `TRAFFIC`:
     /// some lane has other cars ahead.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn substep<const TRAFFIC: bool>(&mut self, active: L::Mask) {
         let (dt, w) = (self.dt, self.lanes());
         for (i, row) in self.rows.iter_mut().enumerate() {
@@ -743,7 +743,7 @@ struct Leaders<L: Real> {
 
 impl<L: Real> Sim<L> {
     /// The leaders now.
-    #[inline(always)]
+    #[cfg_attr(not(debug_assertions), inline(always))]
     fn leaders(&self) -> Leaders<L> {
         let (x, y, psi, sin, cos) = self.leaders.pose();
         Leaders { pose: Pose { x, y, psi, sin, cos }, lr: self.leader_lr }
@@ -765,7 +765,7 @@ impl<L: Real> Sim<L> {
 }
 
 /// A car's pose in every lane as the relative kinematics read it.
-#[inline(always)]
+#[cfg_attr(not(debug_assertions), inline(always))]
 fn pose_of<L: Real>(v: &VehicleState<L>, (sin, cos): (L, L)) -> Pose<L> {
     Pose { x: v.x, y: v.y, psi: v.psi, sin, cos }
 }
