@@ -54,20 +54,26 @@ impl<L: Real> Measurement<L> {
         Self { vxl: a[0], vxs: a[1], psi_s: a[2], rs: a[3], vys: a[4], dxr: a[5], dyr: a[6], psi_r: a[7] }
     }
 
+    /// The channels in place, in [`NAMES`] order.
+    #[cfg_attr(not(debug_assertions), inline(always))]
+    fn fields(&self) -> [&L; CHANNELS] {
+        [&self.vxl, &self.vxs, &self.psi_s, &self.rs, &self.vys, &self.dxr, &self.dyr, &self.psi_r]
+    }
+
     /// Lane `i`.
     #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn lane(&self, i: usize) -> Measurement {
-        Measurement::from_array(self.to_array().map(|v| v.lane(i)))
+        Measurement::from_array(self.fields().map(|v| v.lane(i)))
     }
 
-    /// Sets lane `i`.
+    /// Sets lane `i`, in place (a lane group's reading is half a kilobyte: copied out and back
+    /// it cost a `memcpy` per noisy lane and physics step).
     #[cfg_attr(not(debug_assertions), inline(always))]
     pub fn set_lane(&mut self, i: usize, m: &Measurement) {
-        let mut a = self.to_array();
-        for (v, x) in a.iter_mut().zip(m.to_array()) {
+        let Self { vxl, vxs, psi_s, rs, vys, dxr, dyr, psi_r } = self;
+        for (v, x) in [vxl, vxs, psi_s, rs, vys, dxr, dyr, psi_r].into_iter().zip(m.to_array()) {
             v.set_lane(i, x);
         }
-        *self = Self::from_array(a);
     }
 }
 
@@ -192,6 +198,18 @@ impl SampledChannel {
     /// reading, never lost, with a history of the initial value); noise and dropout from `rng`.
     #[inline]
     pub fn sample(&mut self, truth: f64, step: u64, physics_hz: f64, rng: &mut ChaCha8Rng) -> f64 {
+        if self.params.is_ideal() {
+            // The truth, as the general path below computes it for an ideal channel (no delay,
+            // hold, loss or noise: `truth + 0.0`, which turns -0 into +0), without its branches:
+            // a noisy suite's other channels are mostly ideal.
+            self.held = truth + 0.0;
+            return self.held;
+        }
+        self.sample_real(truth, step, physics_hz, rng)
+    }
+
+    /// [`Self::sample`] of a channel that is not ideal.
+    fn sample_real(&mut self, truth: f64, step: u64, physics_hz: f64, rng: &mut ChaCha8Rng) -> f64 {
         let ch = self.params;
         let value = if step == 0 {
             // Before any history, the channel has seen the initial state forever.
@@ -334,6 +352,34 @@ mod tests {
         for k in 0..10 {
             assert_eq!(s.measure(&truth(k as f64), k), truth(k as f64));
         }
+    }
+
+    #[test]
+    fn an_ideal_channel_reads_what_the_general_path_reads_bit_for_bit() {
+        // The shortcut of an ideal channel against the path every other channel takes, on the
+        // values where the two could part: signed zeros, infinities, NaN, tiny and huge numbers.
+        let values = [0.0, -0.0, 1.5, -2.25, 1e-310, -1e-310, 1e300, f64::INFINITY, f64::NEG_INFINITY, f64::NAN];
+        let (mut fast, mut general) = (SampledChannel::new(Channel::default(), 1000.0), SampledChannel::new(Channel::default(), 1000.0));
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for (step, &v) in values.iter().enumerate() {
+            let (a, b) = (fast.sample(v, step as u64, 1000.0, &mut rng), general.sample_real(v, step as u64, 1000.0, &mut rng));
+            assert_eq!(a.to_bits(), b.to_bits(), "{v}");
+            // (A NaN reading is unequal to itself: its state's other fields are compared.)
+            assert_eq!((fast.held.to_bits(), fast.last_sample), (general.held.to_bits(), general.last_sample), "{v}");
+            assert_eq!(fast.delay, general.delay, "{v}");
+        }
+        // Neither drew from the stream.
+        assert_eq!(rng, ChaCha8Rng::seed_from_u64(3));
+    }
+
+    #[test]
+    fn lanes_are_read_and_written_in_place() {
+        let mut m = Measurement::splat::<crate::model::lanes::Wide>(&Measurement::default());
+        let one = Measurement::from_array(std::array::from_fn(|c| c as f64 + 0.5));
+        m.set_lane(3, &one);
+        assert_eq!(m.lane(3), one);
+        assert_eq!(m.lane(2), Measurement::default());
+        assert_eq!(m.dyr.lane(3), 6.5);
     }
 
     #[test]
