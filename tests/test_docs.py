@@ -64,7 +64,20 @@ def test_the_front_page_links_resolve() -> None:
         assert (ROOT / target).is_file(), target
 
 
-@pytest.mark.parametrize(("page", "i", "code"), BLOCKS, ids=[f"{p.name}-{i}" for p, i, _ in BLOCKS])
+def starts_ray(code: str) -> bool:
+    """Whether an example may start a Ray instance: it uses Ray or RLlib (RLlib's ``build_algo``
+    starts one, with its dashboard on port 8265, when none runs)."""
+    return re.search(r"\b(ray|rllib)\b", code) is not None
+
+
+# An example that starts Ray runs on the worker of the docs' Ray commands (xdist_group "ray"):
+# beside them, its dashboard took the port of `ray start --head`'s, whose cluster then had none
+# for `ray job submit`, and their `ray stop` would end its instance.
+@pytest.mark.parametrize(
+    ("page", "i", "code"),
+    [pytest.param(p, i, c, marks=[pytest.mark.xdist_group("ray")] if starts_ray(c) else []) for p, i, c in BLOCKS],
+    ids=[f"{p.name}-{i}" for p, i, _ in BLOCKS],
+)
 def test_docs_example_runs(page: Path, i: int, code: str) -> None:
     namespace: dict[str, object] = {}
     exec(compile("import gymnasium as gym\nimport carfollow\n" + code, f"{page.name} block {i}", "exec"), namespace)
@@ -179,6 +192,8 @@ def test_the_parts_cover_every_page_once() -> None:
     # Ray's commands stop every Ray process on the machine (`ray stop`): they share a worker with
     # the Ray tests (xdist_group "ray", here and in test_ray.py), never running beside them.
     assert [part for part, pages in PARTS.items() if any(c.startswith("ray ") for c in commands(pages))] == ["machines"]
+    # So do the Python examples that may start Ray (their own instance, with its dashboard).
+    assert [p.name for p, _, c in BLOCKS if starts_ray(c)] == ["ray.md"]
 
 
 def scratch_copy(tmp_path: Path) -> Path:
