@@ -39,7 +39,7 @@ pub fn geometry(f: &Pose, l: &Pose, p: &VehicleParams) -> Relative {
 
 /// The relative state of a follower (CG pose `f`, front axle `lf` ahead) behind a leader (CG
 /// pose `l`, rear axle `lr` behind), cars of different geometries.
-#[inline]
+#[cfg_attr(not(debug_assertions), inline(always))]
 pub fn geometry_between<L: Real>(f: &Pose<L>, lf: L, l: &Pose<L>, lr: L) -> Relative<L> {
     let dx = (f.x + lf * f.cos) - (l.x - lr * l.cos);
     let dy = (f.y + lf * f.sin) - (l.y - lr * l.sin);
