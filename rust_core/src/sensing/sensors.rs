@@ -221,8 +221,10 @@ impl SampledChannel {
         let due = if ch.rate_hz == 0.0 {
             true
         } else {
-            // Index of the sample period that `step` falls in.
-            let idx = (step as f64 * ch.rate_hz / physics_hz + 1e-9).floor() as u64;
+            // Index of the sample period that `step` falls in: the float's floor, as the cast
+            // truncates it (for every float: a non-negative one truncates to its floor, and both
+            // saturate below zero), without a call of libm's `floor` on the generic target.
+            let idx = (step as f64 * ch.rate_hz / physics_hz + 1e-9) as u64;
             let due = step == 0 || idx != self.last_sample;
             self.last_sample = idx;
             due
