@@ -33,7 +33,7 @@ fn main() {
     };
     cfg.platoon.followers = followers as u32;
     let seeds: Vec<u64> = (0..n as u64).collect();
-    let mut b = Batch::uniform(&cfg, &seeds, threads).expect("the default configuration is valid");
+    let mut b = Batch::uniform(&cfg, &seeds, threads).unwrap_or_else(|e| panic!("{}: {e}", file.as_deref().unwrap_or("Random-v0")));
     let mut buf = BatchBuffers::for_batch(&b);
     let actions: Vec<f64> = [0.02, 0.0].iter().copied().cycle().take(2 * n * followers).collect();
     let (mut reset, mut reset_seeds) = (vec![false; n], seeds.clone());
