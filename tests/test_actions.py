@@ -211,3 +211,27 @@ def test_held_out_conditions_lie_outside_the_suite_and_the_randomisation() -> No
     assert s["noise_x2"]["sensors"]["lidar"]["noise_std"] > noisy
     for c in UNSEEN.values():  # each is a valid world
         carfollow.make("carfollow/Random-v0", **dict(c.sections)).reset(seed=0)
+
+
+def test_validation_conditions_are_neither_the_suites_nor_the_held_out_ones() -> None:
+    from carfollow.conditions import ALL_CONDITIONS, CONDITIONS, DOMAIN_RANDOMIZATION, VALIDATION
+    from carfollow.evaluation import SEED0, VALIDATION_SEED0
+    from carfollow.training import EVAL_SEED
+
+    # The nominal world is the one condition shared; every other world is a new one.
+    others = {name: c.sections for name, c in ALL_CONDITIONS.items() if name != "nominal"}
+    assert VALIDATION["nominal"] is CONDITIONS["nominal"]
+    for name, c in VALIDATION.items():
+        assert name == "nominal" or dict(c.sections) not in others.values(), name
+    # Their magnitudes lie inside the randomisation's ranges (which the held-out ones leave).
+    dr = DOMAIN_RANDOMIZATION["randomize"]
+    s = {name: c.sections for name, c in VALIDATION.items()}
+    assert dr["torque_lag"][0] < s["lag_0.2s"]["actuators"]["torque_lag"] < dr["torque_lag"][1]
+    assert dr["mass"][0] < s["mass_1800kg"]["vehicle"]["mass"] < dr["mass"][1]
+    assert dr["sensor_delay"][0] < s["delay_50ms"]["sensors"]["lidar"]["delay"] < dr["sensor_delay"][1]
+    noisy = DOMAIN_RANDOMIZATION["sensors"]["lidar"]["noise_std"]
+    assert s["noise_1.25x"]["sensors"]["lidar"]["noise_std"] == pytest.approx(1.25 * noisy)
+    # Their episodes are neither the benchmark's nor the training's periodic evaluation's.
+    assert VALIDATION_SEED0 >= max(SEED0, EVAL_SEED) + 10_000
+    for c in VALIDATION.values():  # each is a valid world
+        carfollow.make("carfollow/Random-v0", **dict(c.sections)).reset(seed=VALIDATION_SEED0)

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import importlib.util
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -120,6 +122,56 @@ def test_every_algorithm_trains_and_the_evaluation_loads_the_models(tmp_path: Pa
     with csv_out.open() as f:
         rows = list(csv.DictReader(f))
     assert float(rows[1]["t"]) == pytest.approx(0.05)
+
+
+def _select_module() -> Any:
+    spec = importlib.util.spec_from_file_location("select_checkpoint", ROOT / "baselines" / "select_checkpoint.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_checkpoint_choice_puts_failures_first_then_the_worst_margin_then_training() -> None:
+    choose = _select_module().choose
+
+    def s(score: float, failed: int = 0) -> dict[str, Any]:
+        return {"score": score, "collisions": failed, "failures": 0}
+
+    ref = {"a": s(80.0), "b": s(50.0, 2)}
+    # Failing more than the reference loses to any margin; failing where it fails costs nothing.
+    assert choose([{"a": s(99.0, 1), "b": s(90.0)}, {"a": s(79.0), "b": s(40.0, 2)}], ref) == 1
+    # The worst condition decides, not the mean: +5 and +5 beats +30 and -1.
+    assert choose([{"a": s(85.0), "b": s(55.0)}, {"a": s(79.0), "b": s(80.0)}], ref) == 0
+    # Ties go to the most trained (the last).
+    same = {"a": s(85.0), "b": s(55.0)}
+    assert choose([same, same, same], ref) == 2
+
+
+def test_select_checkpoint_writes_the_chosen_candidate_as_a_policy(tmp_path: Path) -> None:
+    run = tmp_path / "ppo"
+    r = _script("train.py", "--env", "carfollow/LaneChange-v0", "--timesteps", "2048", "--eval-every", "100000",
+                "--checkpoint-every", "1024", "--set", "n_steps=64", "--out", str(run), "--no-progress")  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    select = ["--last", "2", "--episodes", "1", "--conditions", "nominal", "lag_0.2s"]
+    r = _script("select_checkpoint.py", str(run), *select)
+    assert r.returncode == 0, r.stderr[-2000:]
+    meta = json.loads((run / "selected" / "model.json").read_text())
+    sel = meta["selection"]
+    labels = list(sel["candidates"])
+    assert len(labels) == 3 and labels[-1].endswith("(final)") and sel["conditions"] == ["nominal", "lag_0.2s"]
+    chosen = _select_module().choose(list(sel["candidates"].values()), sel["reference"])
+    assert sel["chosen"] == labels[chosen] and f"**{labels[chosen]}** (chosen)" in r.stdout
+    # The file is the chosen candidate's, and it plays as a policy in the env it was trained for.
+    steps = sorted(run.glob("checkpoints/*_steps.zip"))
+    files = [*sorted(steps, key=lambda p: int(p.stem.split("_")[-2])), run / "model.zip"]
+    assert (run / "selected" / "model.zip").read_bytes() == files[chosen].read_bytes()
+    assert meta["env_kwargs"]["timing"]["control_hz"] == 20
+    assert main(["benchmark", "--policies", str(run / "selected" / "model.zip"), "--conditions", "nominal",
+                 "--episodes", "1", "--out", str(tmp_path / "bench"), "--quiet"]) == 0  # fmt: skip
+    # What is not a run is named.
+    r = _script("select_checkpoint.py", str(tmp_path / "bench"), "--episodes", "1", "--conditions", "nominal")
+    assert r.returncode == 2 and "holds no model.json" in r.stderr
 
 
 def test_ppo_learns_to_follow_better_than_random(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from typing import Any
 
 from carfollow.env import merge_sections
 
-__all__ = ["ALL_CONDITIONS", "CONDITIONS", "DOMAIN_RANDOMIZATION", "UNSEEN", "Condition"]
+__all__ = ["ALL_CONDITIONS", "CONDITIONS", "DOMAIN_RANDOMIZATION", "UNSEEN", "VALIDATION", "Condition"]
 
 
 @dataclass(frozen=True)
@@ -183,3 +183,55 @@ UNSEEN: dict[str, Condition] = {
 
 #: Every named condition: the suite's, then the held-out ones.
 ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **UNSEEN}
+
+
+def _delays(d: float) -> dict[str, Any]:
+    return {ch: {"delay": d} for ch in ("leader_speed", "lidar", "camera", "stereo")}
+
+
+def _believed_nominal(mass: float, yaw_inertia: float) -> dict[str, Any]:
+    vehicle = {"mass": mass, "yaw_inertia": yaw_inertia, "effective_inertia": mass / 1500.0 * 500.0}
+    return {"vehicle": vehicle, "controller": {"model": NOMINAL_MODEL}}
+
+
+def _friction(mu: float) -> dict[str, Any]:
+    return {"vehicle": {"tire_model": "pacejka"}, "road": {"friction": mu}}
+
+
+#: Validation conditions, for choosing among a run's checkpoints (``baselines/select_checkpoint.py``),
+#: never for reporting: the nominal world and one-factor departures like the suite's, at
+#: magnitudes that neither the suite nor the held-out conditions use (all inside
+#: ``DOMAIN_RANDOMIZATION``'s ranges), and a milder everything-at-once. Played on their own
+#: episodes (``carfollow.evaluation.VALIDATION_SEED0``), so a selection sees neither the suite's
+#: conditions nor its episodes.
+VALIDATION: dict[str, Condition] = {
+    "nominal": _base["nominal"],
+    "noise_0.5x": Condition("the noisy sensors at half their noise", {"sensors": _scaled_noise(0.5)}),
+    "noise_1.25x": Condition("the noisy sensors at 1.25 times their noise", {"sensors": _scaled_noise(1.25)}),
+    "delay_50ms": Condition("50 ms perception latency on every ranging and vision channel", {"sensors": _delays(0.05)}),
+    "lag_0.2s": Condition(
+        "torque lag 0.2 s, steering lag 0.05 s, 30 ms dead time",
+        {"actuators": {"torque_lag": 0.2, "steering_lag": 0.05, "dead_time": 0.03}},
+    ),
+    "mass_1800kg": Condition(
+        "an 1800 kg car (Iz 3000 kg m^2) the controllers believe is the nominal 1500 kg",
+        _believed_nominal(1800.0, 3000.0),
+    ),
+    "stiffer_model": Condition(
+        "the controllers believe tires 15% stiffer than the plant's",
+        {"controller": {"model": {"cornering_front": 46_000.0, "cornering_rear": 46_000.0}}},
+    ),
+    "mu_0.6": Condition("Magic Formula tires at a peak friction of 0.6", _friction(0.6)),
+    "mu_0.15": Condition("Magic Formula tires at a peak friction of 0.15", _friction(0.15)),
+    "mild_combined": Condition(
+        "the noisy sensors at 0.75 times their noise, 50 ms latency, torque lag 0.2 s, an 1800 kg car and a "
+        "peak friction of 0.6",
+        _combined(
+            {"sensors": _scaled_noise(0.75)},
+            {"sensors": _delays(0.05)},
+            {"actuators": {"torque_lag": 0.2, "steering_lag": 0.05, "dead_time": 0.03}},
+            _believed_nominal(1800.0, 3000.0),
+            _friction(0.6),
+        ),
+    ),
+}

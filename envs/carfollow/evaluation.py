@@ -20,10 +20,15 @@ from carfollow.metrics import SERIES, episode_metrics
 from carfollow.policies import make_policy, model_env_kwargs
 from carfollow.vector import CarFollowVectorEnv
 
-__all__ = ["ANOTHER_VEHICLE", "RECORDED", "SEED0", "TASKS", "agent_kwargs", "episodes", "rollouts"]
+__all__ = ["ANOTHER_VEHICLE", "RECORDED", "SEED0", "TASKS", "VALIDATION_SEED0", "agent_kwargs", "episodes", "rollouts"]
 
 #: First reset seed of the held-out Random-v0 episodes.
 SEED0 = 10_000
+
+#: First reset seed of the validation episodes on which a run's checkpoints are compared
+#: (``baselines/select_checkpoint.py``): neither the held-out ones nor the training's periodic
+#: evaluation's (``carfollow.training.EVAL_SEED``, 20000+).
+VALIDATION_SEED0 = 30_000
 
 #: The evaluation tasks: label -> scenario; the random one runs N seeds, the maneuvers one.
 TASKS = {"Random-v0 (held out)": "random", "LaneChange-v0": "lane_change", "StopAndGo-v0": "stop_and_go"}

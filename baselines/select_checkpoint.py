@@ -1,0 +1,157 @@
+"""Chooses each training run's policy for the comparison with the reference, on validation
+conditions and episodes that the benchmark never plays.
+
+    python baselines/select_checkpoint.py runs/residual_dr/seed* [--last 4] [--episodes 16]
+        [--conditions NAME ...] [--ray ADDRESS]
+
+A run of ``baselines/train.py`` ends with its final model; with ``--checkpoint-every`` it also
+keeps checkpoints (``checkpoints/rl_model_N_steps.zip``). The candidates are the final model and
+the ``--last`` latest checkpoints. Each plays the validation conditions
+(``carfollow.conditions.VALIDATION``: the nominal world and one-factor departures like the suite's,
+at other magnitudes) on ``--episodes`` Random-v0 episodes from
+``carfollow.evaluation.VALIDATION_SEED0`` (the benchmark's are from 10000, the training's periodic
+evaluation's from 20000), and so does the reference (``smc``). The chosen candidate is the one
+with, in this order: the fewest failed episodes beyond the reference's (summed over the
+conditions where it fails more), the largest worst margin of its mean score over the
+reference's (the minimum over the conditions), the most training.
+
+Writes ``RUN/selected/model.zip`` and its ``model.json`` (the run's, with the candidate's
+timesteps and the selection's table), a policy spec like any other
+(``carfollow benchmark --policies 'selected=runs/residual_dr/seed*/selected/model.zip'``); a
+sidecar beside each candidate checkpoint, so that it loads as one too; and the table of every
+candidate, printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from carfollow import cluster
+from carfollow.conditions import VALIDATION
+from carfollow.errors import ConfigError
+from carfollow.evaluation import VALIDATION_SEED0
+from carfollow.metrics import summarize
+
+#: Which of a candidate's numbers the choice reads, per condition.
+Summary = Mapping[str, Mapping[str, Any]]
+
+_STEPS = re.compile(r"_(\d+)_steps\.zip$")
+
+
+def candidates(run: Path, last: int) -> list[tuple[int, Path]]:
+    """``(timesteps, path)`` of the run's final model and its ``last`` latest checkpoints,
+    oldest first. Each checkpoint gets a sidecar (the run's ``model.json`` with its own
+    timesteps), so that it loads as a policy spec in the env it was trained for."""
+    meta_path = run / "model.json"
+    if not meta_path.exists():
+        raise ConfigError(f"{run} holds no model.json: not a run of baselines/train.py")
+    meta = json.loads(meta_path.read_text())
+    found = sorted(
+        (int(m.group(1)), p) for p in (run / "checkpoints").glob("*.zip") if (m := _STEPS.search(p.name)) is not None
+    )
+    chosen = found[-last:] if last > 0 else []
+    for steps, path in chosen:
+        sidecar = {**meta, "timesteps": steps, "checkpoint": f"the run's checkpoint at {steps} steps"}
+        path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2, default=str))
+    return [*chosen, (int(meta["timesteps"]), run / "model.zip")]
+
+
+def failed(summary: Mapping[str, Any]) -> int:
+    """Failed episodes: collisions and every other termination."""
+    return int(summary["collisions"]) + int(summary["failures"])
+
+
+def key(candidate: Summary, reference: Summary) -> tuple[int, float]:
+    """What the choice minimizes: failed episodes beyond the reference's, summed over the
+    conditions, then minus the worst margin of mean score over the reference's."""
+    excess = sum(max(0, failed(candidate[c]) - failed(reference[c])) for c in reference)
+    margin = min(candidate[c]["score"] - reference[c]["score"] for c in reference)
+    return excess, -margin
+
+
+def choose(summaries: Sequence[Summary], reference: Summary) -> int:
+    """The index of the chosen candidate (they are ordered by training, the last the most
+    trained, which wins ties)."""
+    return min(range(len(summaries)), key=lambda i: (*key(summaries[i], reference), -i))
+
+
+def play(specs: Sequence[str], conditions: Sequence[str], episodes: int, address: str | None) -> list[dict[str, Any]]:
+    """Each spec's summary per condition on the validation episodes."""
+    seeds = [VALIDATION_SEED0 + i for i in range(episodes)]
+    jobs = [(s, ["random"] * episodes, seeds, dict(VALIDATION[c].sections)) for s in specs for c in conditions]
+    played = iter(cluster.play(jobs, address))
+    return [{c: summarize(next(played)) for c in conditions} for _ in specs]
+
+
+def table(labels: Sequence[str], summaries: Sequence[Summary], reference: Summary, chosen: int) -> str:
+    conditions = list(reference)
+    head = "| candidate | " + " | ".join(conditions) + " | excess failures | worst margin |"
+    lines = [head, "|" + "---|" * 1 + "---:|" * (len(conditions) + 2)]
+
+    def cells(s: Summary) -> list[str]:
+        return [f"{s[c]['score']:.1f} ({failed(s[c])})" for c in conditions]
+
+    lines.append("| smc (reference) | " + " | ".join(cells(reference)) + " | | |")
+    for i, (label, s) in enumerate(zip(labels, summaries, strict=True)):
+        excess, margin = key(s, reference)
+        name = f"**{label}** (chosen)" if i == chosen else label
+        lines.append(f"| {name} | " + " | ".join(cells(s)) + f" | {excess} | {-margin:+.1f} |")
+    return "\n".join(lines)
+
+
+def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[str], address: str | None) -> None:
+    (reference,) = play(["smc"], conditions, episodes, address)
+    for run in runs:
+        cands = candidates(run, last)
+        summaries = play([str(p) for _, p in cands], conditions, episodes, address)
+        chosen = choose(summaries, reference)
+        labels = [f"{steps:,} steps" + (" (final)" if p.name == "model.zip" else "") for steps, p in cands]
+        md = table(labels, summaries, reference, chosen)
+        steps, path = cands[chosen]
+        out = run / "selected"
+        out.mkdir(exist_ok=True)
+        shutil.copyfile(path, out / "model.zip")
+        meta = json.loads((run / "model.json").read_text())
+        meta |= {
+            "timesteps": steps,
+            "checkpoint": f"chosen on the validation conditions ({path.relative_to(run)})",
+            "selection": {
+                "episodes": [VALIDATION_SEED0, VALIDATION_SEED0 + episodes - 1],
+                "conditions": list(conditions),
+                "candidates": {label: dict(s) for label, s in zip(labels, summaries, strict=True)},
+                "reference": dict(reference),
+                "chosen": labels[chosen],
+                "table": md,
+            },
+        }
+        (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
+        print(f"## {run}\n\nscore (failed episodes of {episodes}) per validation condition:\n\n{md}\n")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="run directories of baselines/train.py")
+    p.add_argument("--last", type=int, default=4, help="latest checkpoints to compare with the final model (default 4)")
+    p.add_argument("--episodes", type=int, default=16, help="validation episodes per condition (default 16)")
+    p.add_argument("--conditions", nargs="+", choices=list(VALIDATION), default=list(VALIDATION),
+                   metavar="NAME", help=f"a subset of the validation conditions: {', '.join(VALIDATION)}")  # fmt: skip
+    p.add_argument("--ray", metavar="ADDRESS", help="play as Ray tasks on a cluster (local, auto, ray://HOST:PORT)")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error(f"--episodes = {args.episodes}; allowed: an integer >= 1")
+    if args.last < 0:
+        p.error(f"--last = {args.last}; allowed: an integer >= 0")
+    try:
+        select(args.runs, args.last, args.episodes, args.conditions, args.ray)
+    except ConfigError as e:
+        p.error(str(e))
+
+
+if __name__ == "__main__":
+    main()
