@@ -44,14 +44,19 @@ Summary = Mapping[str, Mapping[str, Any]]
 _STEPS = re.compile(r"_(\d+)_steps\.zip$")
 
 
-def candidates(run: Path, last: int) -> list[tuple[int, Path]]:
-    """``(timesteps, path)`` of the run's final model and its ``last`` latest checkpoints,
-    oldest first. Each checkpoint gets a sidecar (the run's ``model.json`` with its own
-    timesteps), so that it loads as a policy spec in the env it was trained for."""
-    meta_path = run / "model.json"
-    if not meta_path.exists():
+def run_meta(run: Path) -> dict[str, Any]:
+    """The run's ``model.json``."""
+    path = run / "model.json"
+    if not path.exists():
         raise ConfigError(f"{run} holds no model.json: not a run of baselines/train.py")
-    meta = json.loads(meta_path.read_text())
+    meta: dict[str, Any] = json.loads(path.read_text())
+    return meta
+
+
+def candidates(run: Path, meta: Mapping[str, Any], last: int) -> list[tuple[int, Path]]:
+    """``(timesteps, path)`` of the run's final model and its ``last`` latest checkpoints,
+    oldest first. Each checkpoint gets a sidecar (the run's ``meta`` with its own timesteps), so
+    that it loads as a policy spec in the env it was trained for."""
     found = sorted(
         (int(m.group(1)), p) for p in (run / "checkpoints").glob("*.zip") if (m := _STEPS.search(p.name)) is not None
     )
@@ -92,7 +97,7 @@ def play(specs: Sequence[str], conditions: Sequence[str], episodes: int, address
 def table(labels: Sequence[str], summaries: Sequence[Summary], reference: Summary, chosen: int) -> str:
     conditions = list(reference)
     head = "| candidate | " + " | ".join(conditions) + " | excess failures | worst margin |"
-    lines = [head, "|" + "---|" * 1 + "---:|" * (len(conditions) + 2)]
+    lines = [head, "|---|" + "---:|" * (len(conditions) + 2)]
 
     def cells(s: Summary) -> list[str]:
         return [f"{s[c]['score']:.1f} ({failed(s[c])})" for c in conditions]
@@ -108,7 +113,8 @@ def table(labels: Sequence[str], summaries: Sequence[Summary], reference: Summar
 def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[str], address: str | None) -> None:
     (reference,) = play(["smc"], conditions, episodes, address)
     for run in runs:
-        cands = candidates(run, last)
+        meta = run_meta(run)
+        cands = candidates(run, meta, last)
         summaries = play([str(p) for _, p in cands], conditions, episodes, address)
         chosen = choose(summaries, reference)
         labels = [f"{steps:,} steps" + (" (final)" if p.name == "model.zip" else "") for steps, p in cands]
@@ -117,7 +123,6 @@ def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[
         out = run / "selected"
         out.mkdir(exist_ok=True)
         shutil.copyfile(path, out / "model.zip")
-        meta = json.loads((run / "model.json").read_text())
         meta |= {
             "timesteps": steps,
             "checkpoint": f"chosen on the validation conditions ({path.relative_to(run)})",

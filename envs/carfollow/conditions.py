@@ -136,6 +136,20 @@ def _scaled_noise(k: float) -> dict[str, Any]:
     return {ch: {**v, "noise_std": v["noise_std"] * k} for ch, v in NOISY_SENSORS.items()}
 
 
+def _delays(d: float) -> dict[str, Any]:
+    return {ch: {"delay": d} for ch in ("leader_speed", "lidar", "camera", "stereo")}
+
+
+def _believed_nominal(mass: float, yaw_inertia: float) -> dict[str, Any]:
+    """A car of ``mass`` (inertia scaled with it) that the controllers believe is the nominal one."""
+    vehicle = {"mass": mass, "yaw_inertia": yaw_inertia, "effective_inertia": mass / 1500.0 * 500.0}
+    return {"vehicle": vehicle, "controller": {"model": NOMINAL_MODEL}}
+
+
+def _friction(mu: float) -> dict[str, Any]:
+    return {"vehicle": {"tire_model": "pacejka"}, "road": {"friction": mu}}
+
+
 #: Held-out conditions for claims about robustness: each outside the suite and outside
 #: ``DOMAIN_RANDOMIZATION``'s ranges (a slower powertrain, heavier and lighter cars, twice the
 #: noise, longer latency, another tire model, a slower steering, a friction between snow and ice
@@ -148,24 +162,18 @@ UNSEEN: dict[str, Condition] = {
     ),
     "heavy_2400kg": Condition(
         "a 2400 kg car (Iz 3900 kg m^2) the controllers believe is the nominal 1500 kg (randomisation: up to 2100)",
-        {
-            "vehicle": {"mass": 2400.0, "yaw_inertia": 3900.0, "effective_inertia": 800.0},
-            "controller": {"model": NOMINAL_MODEL},
-        },
-    ),  # fmt: skip
+        _believed_nominal(2400.0, 3900.0),
+    ),
     "light_1100kg": Condition(
         "an 1100 kg car (Iz 1800 kg m^2) believed nominal (randomisation: from 1300)",
-        {
-            "vehicle": {"mass": 1100.0, "yaw_inertia": 1800.0, "effective_inertia": 1100.0 / 1500.0 * 500.0},
-            "controller": {"model": NOMINAL_MODEL},
-        },
-    ),  # fmt: skip
+        _believed_nominal(1100.0, 1800.0),
+    ),
     "noise_x2": Condition(
         "the noisy sensors' noise doubled (randomisation: up to 1.5x)", {"sensors": _scaled_noise(2.0)}
     ),
     "delay_150ms": Condition(
         "150 ms perception latency on every ranging and vision channel (randomisation: up to 120 ms)",
-        {"sensors": {ch: {"delay": 0.15} for ch in ("leader_speed", "lidar", "camera", "stereo")}},
+        {"sensors": _delays(0.15)},
     ),
     "fiala_wet": Condition(
         "Fiala brush tires on a wet road (randomisation: Magic Formula tires only)",
@@ -173,7 +181,7 @@ UNSEEN: dict[str, Condition] = {
     ),
     "mu_0.2": Condition(
         "Magic Formula tires at a peak friction of 0.2, between snow and ice (randomisation: the four surfaces)",
-        {"vehicle": {"tire_model": "pacejka"}, "road": {"friction": 0.2}},
+        _friction(0.2),
     ),
     "slow_steering": Condition(
         "steering rate limited to 0.25 rad/s with a 0.15 s steering lag (randomisation: from 0.4 rad/s)",
@@ -183,19 +191,6 @@ UNSEEN: dict[str, Condition] = {
 
 #: Every named condition: the suite's, then the held-out ones.
 ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **UNSEEN}
-
-
-def _delays(d: float) -> dict[str, Any]:
-    return {ch: {"delay": d} for ch in ("leader_speed", "lidar", "camera", "stereo")}
-
-
-def _believed_nominal(mass: float, yaw_inertia: float) -> dict[str, Any]:
-    vehicle = {"mass": mass, "yaw_inertia": yaw_inertia, "effective_inertia": mass / 1500.0 * 500.0}
-    return {"vehicle": vehicle, "controller": {"model": NOMINAL_MODEL}}
-
-
-def _friction(mu: float) -> dict[str, Any]:
-    return {"vehicle": {"tire_model": "pacejka"}, "road": {"friction": mu}}
 
 
 #: Validation conditions, for choosing among a run's checkpoints (``baselines/select_checkpoint.py``),
@@ -223,15 +218,12 @@ VALIDATION: dict[str, Condition] = {
     ),
     "mu_0.6": Condition("Magic Formula tires at a peak friction of 0.6", _friction(0.6)),
     "mu_0.15": Condition("Magic Formula tires at a peak friction of 0.15", _friction(0.15)),
-    "mild_combined": Condition(
-        "the noisy sensors at 0.75 times their noise, 50 ms latency, torque lag 0.2 s, an 1800 kg car and a "
-        "peak friction of 0.6",
-        _combined(
-            {"sensors": _scaled_noise(0.75)},
-            {"sensors": _delays(0.05)},
-            {"actuators": {"torque_lag": 0.2, "steering_lag": 0.05, "dead_time": 0.03}},
-            _believed_nominal(1800.0, 3000.0),
-            _friction(0.6),
-        ),
-    ),
 }
+VALIDATION["mild_combined"] = Condition(
+    "the noisy sensors at 0.75 times their noise, 50 ms latency, torque lag 0.2 s, an 1800 kg car and a "
+    "peak friction of 0.6",
+    _combined(
+        {"sensors": _scaled_noise(0.75)},
+        *(VALIDATION[k].sections for k in ("delay_50ms", "lag_0.2s", "mass_1800kg", "mu_0.6")),
+    ),
+)
