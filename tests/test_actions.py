@@ -57,8 +57,11 @@ def test_a_zero_residual_drives_like_its_base_and_reports_it() -> None:
     assert "base_torque" in carfollow.INFO_FIELDS
 
 
-def test_vector_and_sb3_envs_match_the_single_env() -> None:
-    kwargs = {"residual": {"base": "pd", "scale": 0.3}, "action": {"mode": "rate"}, "actuators": LAGS}
+@pytest.mark.parametrize(
+    "residual", [{"base": "pd", "scale": 0.3}, {"base": "smc", "scale": 0.5, "steering_scale": 0.1}]
+)
+def test_vector_and_sb3_envs_match_the_single_env(residual: dict[str, object]) -> None:
+    kwargs = {"residual": residual, "action": {"mode": "rate"}, "actuators": LAGS}
     single = carfollow.make("carfollow/Random-v0", **kwargs)
     vec = gym.make_vec("carfollow/Random-v0", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
     sb3 = CarFollowSB3VecEnv.from_id("carfollow/Random-v0", 3, **kwargs)
@@ -100,6 +103,10 @@ def test_platoon_agents_act_on_a_residual() -> None:
     [
         ({"residual": {"base": "smc", "scale": 3}}, "residual.scale = 3 is out of range; allowed: (0, 2]"),
         ({"residual": {"base": "mpc"}}, "residual.base"),
+        (
+            {"residual": {"base": "smc", "steering_scale": 2.5}},
+            "residual.steering_scale = 2.5 is out of range; allowed: (0, 2]",
+        ),
         ({"residual": {"scale": 0.5}}, "residual"),
         (
             {"action": {"mode": "rate", "steering_rate": 0}},

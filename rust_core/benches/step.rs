@@ -51,7 +51,7 @@ fn variants() -> Vec<(&'static str, Config)> {
     randomized.randomize.sensor_delay = Some((0.0, 0.1));
     // The agent's options: the paper's controller under a residual, with observed actuators.
     let mut residual = cfg();
-    residual.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5 });
+    residual.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: None });
     residual.actuators.observed = true;
     vec![
         ("task_step", cfg()),

@@ -26,7 +26,7 @@ fn residual_with_zero_action_is_its_base_controller() {
     // for each base; the observation previews the base's action and info reports it.
     for (base, kind) in [(ResidualBase::Smc, Autopilot::Smc), (ResidualBase::Pd, Autopilot::Pd), (ResidualBase::Idm, Autopilot::Idm)] {
         let plain = Config { scenario: ScenarioName::StopAndGo, ..Default::default() };
-        let residual = Config { residual: Some(ResidualParams { base, scale: 0.3 }), ..plain.clone() };
+        let residual = Config { residual: Some(ResidualParams { base, scale: 0.3, steering_scale: None }), ..plain.clone() };
         let mut by_hand = Task::new(&plain, 3).unwrap();
         let mut inside = Task::new(&residual, 3).unwrap();
         let pilot = Pilot::new(kind, &plain.controller, plain.spacing, plain.controller_vehicle(), plain.timing.control_dt());
@@ -53,7 +53,7 @@ fn residual_with_zero_action_is_its_base_controller() {
 
 #[test]
 fn residual_adds_the_scaled_action_and_clips() {
-    let cfg = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5 }), ..Default::default() };
+    let cfg = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: None }), ..Default::default() };
     let mut task = Task::new(&cfg, 0).unwrap();
     for _ in 0..50 {
         task.step([0.2, -0.1]).unwrap();
@@ -65,6 +65,27 @@ fn residual_adds_the_scaled_action_and_clips() {
     assert_eq!(&obs[OBS_MAX + 2..], &[0.2, -0.1], "the agent's own action is observed");
     task.step([5.0, 0.0]).unwrap();
     assert!(task.row_action(0)[0] <= 1.0, "the command is clipped after adding");
+}
+
+#[test]
+fn residual_steering_scale_sets_the_steering_authority_alone() {
+    // The same agent actions with the steering's authority at 0.1 instead of the torque's 0.5:
+    // the torque command is the same as with one scale, the steering's adds 0.1 * action[1].
+    let one = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: None }), ..Default::default() };
+    let both = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(0.5) }), ..Default::default() };
+    let split = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(0.1) }), ..Default::default() };
+    let (mut a, mut b, mut c) = (Task::new(&one, 0).unwrap(), Task::new(&both, 0).unwrap(), Task::new(&split, 0).unwrap());
+    for _ in 0..50 {
+        a.step([0.2, -0.4]).unwrap();
+        b.step([0.2, -0.4]).unwrap();
+        c.step([0.2, -0.4]).unwrap();
+    }
+    assert_eq!(a.state().sim, b.state().sim, "steering_scale equal to scale is the one scale, bit for bit");
+    let base = [info(&c, "base_torque"), info(&c, "base_steering")];
+    assert_eq!(c.row_action(0), [(base[0] + 0.5 * 0.2).clamp(-1.0, 1.0), (base[1] + 0.1 * -0.4).clamp(-1.0, 1.0)]);
+    let bad = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(0.0) }), ..Default::default() };
+    let e = Task::new(&bad, 0).err().expect("a steering_scale of 0 is refused").to_string();
+    assert!(e.contains("residual.steering_scale") && e.contains("(0, 2]"), "{e}");
 }
 
 #[test]
@@ -143,7 +164,7 @@ fn bad_action_sections_name_the_field_and_range() {
 
 #[test]
 fn residual_state_survives_snapshots() {
-    let cfg = Config { scenario: ScenarioName::Random, residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.3 }), ..Default::default() };
+    let cfg = Config { scenario: ScenarioName::Random, residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.3, steering_scale: None }), ..Default::default() };
     let mut a = Task::new(&cfg, 11).unwrap();
     for _ in 0..200 {
         a.step([0.1, 0.05]).unwrap();

@@ -147,7 +147,7 @@ fn residual_rate_and_observed_actuators_batch_like_single_envs() {
     // both, with observed (lagging, delayed) actuators, stay bit-identical in SIMD lanes.
     let with = |c: &Config, base: ResidualBase| {
         let mut c = c.clone();
-        c.residual = Some(ResidualParams { base, scale: 0.4 });
+        c.residual = Some(ResidualParams { base, scale: 0.4, steering_scale: None });
         c.action.mode = ActionMode::Rate;
         c.actuators.observed = true;
         c
@@ -190,7 +190,7 @@ fn protocol_scenarios_switch_targets_in_simd_lanes_like_single_envs() {
         if noisy {
             c.sensors.lidar = Channel { noise_std: 0.05, rate_hz: 20.0, delay: 0.08, dropout: 0.1 };
         }
-        c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.2 });
+        c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.2, steering_scale: None });
         c
     };
     let p = ProtocolParams::default();
@@ -222,7 +222,7 @@ fn the_safety_filter_in_the_step_batches_like_single_envs() {
         let lane = (i % 3 == 2).then_some(LaneBarrier { margin: 2.5, gain: 2.0, camera });
         c.safety = Some(SafetyParams { min_gap: [2.0, 30.0, 60.0][i % 3], lag: 0.2, lane, ..Default::default() });
         if i % 2 == 1 {
-            c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.4 });
+            c.residual = Some(ResidualParams { base: ResidualBase::Smc, scale: 0.4, steering_scale: None });
         }
         c
     };

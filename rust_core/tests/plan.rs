@@ -9,7 +9,7 @@ use carfollow_core::task::action::{ResidualBase, ResidualParams};
 use carfollow_core::{Config, Task};
 
 fn residual(scenario: ScenarioName) -> Config {
-    Config { scenario, residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 1.0 }), ..Default::default() }
+    Config { scenario, residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 1.0, steering_scale: None }), ..Default::default() }
 }
 
 /// The return of `task` driven by `act` to the end of its episode.

@@ -77,6 +77,10 @@ pub struct ResidualParams {
     /// The command is `clip(base + scale * action)`: the agent's authority, in normalized units.
     #[serde(default = "default_scale")]
     pub scale: f64,
+    /// The steering's authority where it differs from the torque's (`scale` when absent): the
+    /// steering command is `clip(base + steering_scale * action[1])`.
+    #[serde(default)]
+    pub steering_scale: Option<f64>,
 }
 
 fn default_scale() -> f64 {
@@ -112,13 +116,18 @@ pub const SCALE_RANGE: Interval = Interval::open_closed(0.0, 2.0);
 impl ResidualParams {
     /// Checks the fields.
     pub fn validate(&self, p: &str) -> Result<()> {
-        check(p, "scale", self.scale, SCALE_RANGE)
+        check(p, "scale", self.scale, SCALE_RANGE)?;
+        match self.steering_scale {
+            Some(s) => check(p, "steering_scale", s, SCALE_RANGE),
+            None => Ok(()),
+        }
     }
 
     /// The command of the base's action `base` and the agent's own `own`.
     #[inline]
     pub fn combine(&self, base: [f64; 2], own: [f64; 2]) -> [f64; 2] {
-        clip([base[0] + self.scale * own[0], base[1] + self.scale * own[1]])
+        let steering = self.steering_scale.unwrap_or(self.scale);
+        clip([base[0] + self.scale * own[0], base[1] + steering * own[1]])
     }
 }
 
