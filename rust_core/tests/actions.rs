@@ -84,7 +84,8 @@ fn residual_steering_scale_sets_the_steering_authority_alone() {
     let base = [info(&c, "base_torque"), info(&c, "base_steering")];
     assert_eq!(c.row_action(0), [(base[0] + 0.5 * 0.2).clamp(-1.0, 1.0), (base[1] + 0.1 * -0.4).clamp(-1.0, 1.0)]);
     let bad = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(0.0) }), ..Default::default() };
-    let e = Task::new(&bad, 0).err().expect("a steering_scale of 0 is refused").to_string();
+    let Err(e) = Task::new(&bad, 0) else { panic!("a steering_scale of 0 is refused") };
+    let e = e.to_string();
     assert!(e.contains("residual.steering_scale") && e.contains("(0, 2]"), "{e}");
 }
 
