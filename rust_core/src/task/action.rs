@@ -117,10 +117,10 @@ impl ResidualParams {
     /// Checks the fields.
     pub fn validate(&self, p: &str) -> Result<()> {
         check(p, "scale", self.scale, SCALE_RANGE)?;
-        match self.steering_scale {
-            Some(s) => check(p, "steering_scale", s, SCALE_RANGE),
-            None => Ok(()),
+        if let Some(s) = self.steering_scale {
+            check(p, "steering_scale", s, SCALE_RANGE)?;
         }
+        Ok(())
     }
 
     /// The command of the base's action `base` and the agent's own `own`.
