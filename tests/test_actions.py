@@ -1,5 +1,6 @@
 """The agent's action and observation options through every Python interface: residual policies on
-a base controller that runs in Rust, the rate mode, observed actuators; the training presets and
+a base controller that runs in Rust, the rate mode, observed actuators and observers; the training
+presets and
 the split of a model's env kwargs into the agent's and the world's."""
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ RESIDUAL = {"base": "smc", "scale": 0.4}
 LAGS = {"torque_lag": 0.3, "dead_time": 0.05, "observed": True}
 EXTRAS = ["applied_torque", "applied_steering", "dead_time_torque", "dead_time_steering"]
 RESIDUAL_EXTRAS = ["base_torque", "base_steering", "residual_torque", "residual_steering"]
+OBSERVER_EXTRAS = ["lateral_offset_est", "relative_heading_est"]
+OBSERVED = {"observed": True}
 
 
 def names(env: object) -> list[str]:
@@ -33,6 +36,12 @@ def test_extras_extend_the_observation_in_a_documented_order() -> None:
     obs, _ = env.reset(seed=0)
     assert obs.shape == (25,) and env.observation_space.contains(obs)
     assert [f[0] for f in carfollow.features({"observation": "measured", "residual": RESIDUAL})][10:] == RESIDUAL_EXTRAS
+    # The observers' signal estimates come last.
+    env = gym.make("carfollow/Random-v0", residual=RESIDUAL, actuators=LAGS, observer=OBSERVED)
+    assert names(env)[17:] == EXTRAS + RESIDUAL_EXTRAS + OBSERVER_EXTRAS
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (27,) and env.observation_space.contains(obs)
+    assert [f[0] for f in carfollow.features({"observer": OBSERVED})][17:] == OBSERVER_EXTRAS
     # The default observation is unchanged.
     assert len(carfollow.features("estimated")) == 17
     assert gym.make("carfollow/Random-v0").observation_space.shape == (17,)
@@ -58,14 +67,16 @@ def test_a_zero_residual_drives_like_its_base_and_reports_it() -> None:
 
 
 @pytest.mark.parametrize(
-    "residual", [{"base": "pd", "scale": 0.3}, {"base": "smc", "scale": 0.5, "steering_scale": 0.1}]
+    ("residual", "observer"),
+    [({"base": "pd", "scale": 0.3}, {}), ({"base": "smc", "scale": 0.5, "steering_scale": 0.1}, OBSERVED)],
 )
-def test_vector_and_sb3_envs_match_the_single_env(residual: dict[str, object]) -> None:
-    kwargs = {"residual": residual, "action": {"mode": "rate"}, "actuators": LAGS}
+def test_vector_and_sb3_envs_match_the_single_env(residual: dict[str, object], observer: dict[str, bool]) -> None:
+    kwargs = {"residual": residual, "action": {"mode": "rate"}, "actuators": LAGS, "observer": observer}
     single = carfollow.make("carfollow/Random-v0", **kwargs)
     vec = gym.make_vec("carfollow/Random-v0", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
     sb3 = CarFollowSB3VecEnv.from_id("carfollow/Random-v0", 3, **kwargs)
-    assert vec.single_observation_space.shape == (25,) and sb3.observation_space.shape == (25,)
+    n = 27 if observer else 25
+    assert vec.single_observation_space.shape == (n,) and sb3.observation_space.shape == (n,)
     obs, _ = single.reset(seed=5)
     v_obs, _ = vec.reset(seed=5)
     sb3.seed(5)
@@ -91,9 +102,9 @@ def test_platoon_agents_act_on_a_residual() -> None:
     for _ in range(50):
         obs, *_ = env.step(np.zeros(2, np.float32))
     assert np.isfinite(obs).all()
-    par = carfollow.platoon_env(3, residual=RESIDUAL)
+    par = carfollow.platoon_env(3, residual=RESIDUAL, observer=OBSERVED)
     obs, _ = par.reset(seed=0)
-    assert all(o.shape == (21,) for o in obs.values())
+    assert all(o.shape == (23,) for o in obs.values())
     out = par.step({a: np.zeros(2, np.float32) for a in par.agents})
     assert all(np.isfinite(o).all() for o in out[0].values())
 
@@ -114,6 +125,7 @@ def test_platoon_agents_act_on_a_residual() -> None:
         ),
         ({"action": {"mode": "jerk"}}, "action.mode"),
         ({"actuators": {"observed": "yes"}}, "actuators.observed"),
+        ({"observer": {"observed": 1}}, "observer.observed"),
     ],
 )
 def test_bad_action_options_name_the_field(kwargs: dict[str, object], message: str) -> None:
@@ -132,6 +144,7 @@ def test_a_models_env_kwargs_split_into_the_agents_and_the_worlds() -> None:
         "residual": RESIDUAL,
         "action": {"mode": "rate"},
         "actuators": {"torque_lag": 0.2, "observed": True},
+        "observer": {"observed": True, "dyr": {"gain": 6.0}},
         "randomize": {"mass": [1300, 2000]},
     }
     agent, world = split_agent(trained)
@@ -140,8 +153,13 @@ def test_a_models_env_kwargs_split_into_the_agents_and_the_worlds() -> None:
         "residual": RESIDUAL,
         "action": {"mode": "rate"},
         "actuators": {"observed": True},
+        "observer": {"observed": True},
     }
-    assert world == {"actuators": {"torque_lag": 0.2}, "randomize": {"mass": [1300, 2000]}}
+    assert world == {
+        "actuators": {"torque_lag": 0.2},
+        "observer": {"dyr": {"gain": 6.0}},
+        "randomize": {"mass": [1300, 2000]},
+    }
 
 
 def test_the_fast_presets_and_their_errors() -> None:

@@ -181,6 +181,10 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     without one), so a policy can see, and compensate, the lag it acts through. A ``residual``
     adds ``base_torque``, ``base_steering`` (the base controller's action for this step) and
     ``residual_torque``, ``residual_steering`` (the agent's own previous action).
+    ``observer={"observed": True}`` adds ``lateral_offset_est`` (m, scale 3.5) and
+    ``relative_heading_est`` (rad, scale 0.2): the lateral observers' own estimates of ``dyr``
+    and ``psi_r``, the camera's and stereo heading's readings filtered, which move far less from
+    step to step than the readings in entries 2-3 do under sensor noise.
 
     ## Rewards
 

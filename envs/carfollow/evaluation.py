@@ -44,20 +44,24 @@ ANOTHER_VEHICLE = "another_vehicle"
 
 
 #: The env kwargs that belong to the agent, not to the world: its control rate, what it observes
-#: (the mode, and ``actuators.observed``), how its action becomes a command (``action``,
+#: (the mode, and :data:`AGENT_FLAGS`), how its action becomes a command (``action``,
 #: ``residual``) and the filter on that command (``safety``).
 AGENT_SECTIONS = ("timing", "observation", "action", "residual", "safety")
 
+#: The agent's fields inside the world's sections: which extras it observes.
+AGENT_FLAGS = (("actuators", "observed"), ("observer", "observed"))
+
 
 def split_agent(kwargs: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Env kwargs split into the agent's (:data:`AGENT_SECTIONS` and ``actuators.observed``) and
+    """Env kwargs split into the agent's (:data:`AGENT_SECTIONS` and :data:`AGENT_FLAGS`) and
     the world's (the rest)."""
     agent = {k: v for k, v in kwargs.items() if k in AGENT_SECTIONS}
     world = {k: v for k, v in kwargs.items() if k not in AGENT_SECTIONS}
-    actuators = dict(world.get("actuators") or {})
-    if "observed" in actuators:
-        agent["actuators"] = {"observed": actuators.pop("observed")}
-        world["actuators"] = actuators
+    for section, flag in AGENT_FLAGS:
+        fields = dict(world.get(section) or {})
+        if flag in fields:
+            agent[section] = {flag: fields.pop(flag)}
+            world[section] = fields
     return agent, world
 
 

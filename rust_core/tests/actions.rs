@@ -148,6 +148,40 @@ fn observed_actuators_report_the_lag_and_the_dead_time() {
 }
 
 #[test]
+fn observed_observers_give_the_lateral_signals_filtered() {
+    // The two entries are the dyr and psi_r observers' own estimates, scaled like the readings'
+    // entries; with a noisy camera and stereo heading they move far less from step to step than
+    // the readings do. The flag changes the observation only: the drive is the same, bit for bit.
+    let mut plain = Config { scenario: ScenarioName::LaneChange, ..Default::default() };
+    (plain.sensors.camera.noise_std, plain.sensors.stereo.noise_std) = (0.05, 0.005);
+    let mut cfg = plain.clone();
+    cfg.observer.observed = true;
+    assert_eq!(cfg.layout().features()[OBS_MAX..].iter().map(|f| f.name).collect::<Vec<_>>(), ["lateral_offset_est", "relative_heading_est"]);
+    let (mut task, mut without) = (Task::new(&cfg, 4).unwrap(), Task::new(&plain, 4).unwrap());
+    let pilot = Pilot::new(Autopilot::Smc, &cfg.controller, cfg.spacing, cfg.controller_vehicle(), cfg.timing.control_dt());
+    let mut state = pilot.initial_state();
+    let (mut moved_raw, mut moved_est, mut prev) = (0.0, 0.0, None);
+    for k in 0..2000 {
+        let (cmd, next) = pilot.step(state, &task.input());
+        state = next;
+        let a = command_to_action(cmd, &cfg.vehicle);
+        assert_eq!(task.step(a).unwrap(), without.step(a).unwrap(), "step {k}");
+        let obs = observe(&task);
+        assert_eq!(obs.len(), OBS_MAX + 2);
+        assert_eq!(&obs[..OBS_MAX], &observe(&without)[..], "step {k}: the mode's entries are unchanged");
+        let o = &task.state().sim.followers[0].observers;
+        assert_eq!(&obs[OBS_MAX..], &[(o.dyr.y_hat / 3.5) as f32, (o.psi_r.y_hat / 0.2) as f32], "step {k}");
+        if let Some((raw, est)) = prev.filter(|_| k > 300) {
+            moved_raw += (obs[2] - raw as f32).abs() as f64;
+            moved_est += (obs[OBS_MAX] - est as f32).abs() as f64;
+        }
+        prev = Some((obs[2] as f64, obs[OBS_MAX] as f64));
+    }
+    assert_eq!(task.state().sim, without.state().sim);
+    assert!(moved_est < 0.3 * moved_raw, "the estimate moves {moved_est}, the reading {moved_raw}");
+}
+
+#[test]
 fn bad_action_sections_name_the_field_and_range() {
     let e = Config::from_json(r#"{"residual": {"base": "smc", "scale": 0}}"#).unwrap_err().to_string();
     assert_eq!(e, "residual.scale = 0 is out of range; allowed: (0, 2]");
@@ -159,6 +193,8 @@ fn bad_action_sections_name_the_field_and_range() {
     assert!(e.contains("action.mode") && e.contains("rate"), "{e}");
     let e = Config::from_json(r#"{"residual": {"base": "pd"}, "platoon": {"followers": 3, "agent_index": 0}}"#).unwrap_err().to_string();
     assert!(e.contains("residual.base") && e.contains("no agent"), "{e}");
+    let e = Config::from_json(r#"{"observer": {"observed": 1}}"#).unwrap_err().to_string();
+    assert!(e.contains("observer.observed") && e.contains("true or false"), "{e}");
     let cfg = Config::from_json(r#"{"residual": {"base": "idm"}}"#).unwrap();
     assert_eq!(cfg.residual.unwrap().scale, 0.5);
 }

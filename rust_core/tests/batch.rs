@@ -144,12 +144,14 @@ fn envs_stepped_in_simd_lanes_match_single_envs() {
 #[test]
 fn residual_rate_and_observed_actuators_batch_like_single_envs() {
     // The residual base runs inside the step, lane by lane; the rate mode integrates per env:
-    // both, with observed (lagging, delayed) actuators, stay bit-identical in SIMD lanes.
+    // both, with observed (lagging, delayed) actuators and observers, stay bit-identical in SIMD
+    // lanes.
     let with = |c: &Config, base: ResidualBase| {
         let mut c = c.clone();
         c.residual = Some(ResidualParams { base, scale: 0.4, steering_scale: None });
         c.action.mode = ActionMode::Rate;
         c.actuators.observed = true;
+        c.observer.observed = true;
         c
     };
     let cfgs = configs();
@@ -161,6 +163,10 @@ fn residual_rate_and_observed_actuators_batch_like_single_envs() {
     other[3].actuators.observed = false;
     let e = Batch::new(&other, &(0..11).collect::<Vec<_>>(), 0).unwrap_err().to_string();
     assert!(e.contains("configs[3]") && e.contains("same entries"), "{e}");
+    let mut other = mixed.clone();
+    other[5].observer.observed = false;
+    let e = Batch::new(&other, &(0..11).collect::<Vec<_>>(), 0).unwrap_err().to_string();
+    assert!(e.contains("configs[5].observer.observed") && e.contains("same entries"), "{e}");
 }
 
 #[test]

@@ -305,7 +305,15 @@ impl Batch {
             return Err(inconsistent("", &format!("configs[{i}].observation"), "every env of a batch must observe in the same mode"));
         }
         if let Some(i) = cfgs.iter().position(|c| c.layout() != layout) {
-            return Err(inconsistent("", &format!("configs[{i}].actuators.observed"), "every env of a batch must observe the same entries (actuators.observed and residual alike)"));
+            let other = cfgs[i].layout();
+            let field = if other.actuators != layout.actuators {
+                "actuators.observed"
+            } else if other.observer != layout.observer {
+                "observer.observed"
+            } else {
+                "residual"
+            };
+            return Err(inconsistent("", &format!("configs[{i}].{field}"), "every env of a batch must observe the same entries (actuators.observed, observer.observed and residual alike)"));
         }
         let rows = cfgs[0].platoon.followers;
         if let Some(i) = cfgs.iter().position(|c| c.platoon.followers != rows) {

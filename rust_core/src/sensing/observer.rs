@@ -49,6 +49,10 @@ pub struct ObserverParams {
     pub dyr: ChannelParams,
     /// Relative heading `psi_r` [rad]: gives `psi_r'` and, with the gyro, `rl`.
     pub psi_r: ChannelParams,
+    /// Whether the agent observes the lateral observers' estimates of their signals (two entries
+    /// after the configured extras: `dyr` and `psi_r` themselves as the observers track them, the
+    /// camera's and stereo heading's readings filtered).
+    pub observed: bool,
 }
 
 impl Default for ObserverParams {
@@ -57,6 +61,7 @@ impl Default for ObserverParams {
             dxr: ChannelParams { gamma_star: 0.75, gain: 15.0, initial_error: 10.0, convergence_tol: 0.1 },
             dyr: ChannelParams { gamma_star: 0.75, gain: 5.0, initial_error: 0.05, convergence_tol: 0.05 },
             psi_r: ChannelParams { gamma_star: 0.75, gain: 2.0, initial_error: 0.01, convergence_tol: 0.01 },
+            observed: false,
         }
     }
 }
@@ -69,6 +74,8 @@ struct ObserverOverrides {
     dxr: Option<ChannelOverrides>,
     dyr: Option<ChannelOverrides>,
     psi_r: Option<ChannelOverrides>,
+    #[serde(default, deserialize_with = "crate::error::strict_bool")]
+    observed: bool,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -98,6 +105,7 @@ impl From<ObserverOverrides> for ObserverParams {
             dxr: o.dxr.unwrap_or_default().over(d.dxr),
             dyr: o.dyr.unwrap_or_default().over(d.dyr),
             psi_r: o.psi_r.unwrap_or_default().over(d.psi_r),
+            observed: o.observed,
         }
     }
 }
@@ -224,6 +232,12 @@ impl<L: Real> Channel<L> {
             de_prev: L::from_fn(|i| states[i].de_prev),
             converged: L::mask_from_fn(|i| states[i].converged),
         }
+    }
+
+    /// The estimate of the signal.
+    #[cfg_attr(not(debug_assertions), inline(always))]
+    pub fn y_hat(&self) -> L {
+        self.y_hat
     }
 
     /// The derivative estimate.

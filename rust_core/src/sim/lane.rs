@@ -143,6 +143,12 @@ impl<'a, L: Real> Lane<'a, L> {
         }
     }
 
+    /// Follower `i`'s observers' estimates of their signals themselves (`dxr`, `dyr`, `psi_r`,
+    /// not their rates): the readings as the observers track them.
+    pub fn signal_estimates(&self, i: usize) -> [f64; 3] {
+        self.sim.rows[i].observers.lane(self.j).map(|c| c.y_hat())
+    }
+
     /// Whether the plant's state is finite.
     pub fn is_finite(&self) -> bool {
         self.sim.rows.iter().all(|r| r.vehicle.lane(self.j).is_finite()) && self.env().leader.is_finite()

@@ -143,7 +143,7 @@ impl Config {
 
     /// What the observation holds: the mode's features, then the configured extras.
     pub fn layout(&self) -> Layout {
-        Layout { mode: self.observation, actuators: self.actuators.observed, residual: self.residual.is_some() }
+        Layout { mode: self.observation, actuators: self.actuators.observed, residual: self.residual.is_some(), observer: self.observer.observed }
     }
 
     /// The simulation's sections: rates, the leader's car, the road's adhesion, the observers and

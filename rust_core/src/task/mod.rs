@@ -690,8 +690,7 @@ impl TaskCore {
         StepOutcome { reward: primary.terms.total(), terminated, truncated, reason: primary.reason, terms: primary.terms }
     }
 
-    /// Writes follower `i`'s observation in `mode` from `sim` into
-    /// `out[..mode.len()]`.
+    /// Writes follower `i`'s observation in `mode` from `sim` into `out[..mode.len()]`.
     pub(crate) fn observe_as<L: Real>(&self, sim: Lane<'_, L>, i: usize, mode: ObservationMode, out: &mut [f32]) {
         let input = sim.input(i);
         let v = values(mode, &self.cfg.spacing, &self.truth[i], &input.meas, &input.est, self.st.followers[i].last_action);
@@ -711,6 +710,7 @@ impl TaskCore {
             let extras = Extras {
                 actuators: layout.actuators.then(|| [norm(sim.applied(i)), norm(sim.pending(i))]),
                 residual: self.base_action(sim, i).map(|(base, _)| [base, f.own_action]),
+                observer: layout.observer.then(|| sim.signal_estimates(i)).map(|[_, dyr, psi_r]| [dyr, psi_r]),
             };
             extras_into(&extras, &mut out[n..layout.len()]);
         }

@@ -95,14 +95,23 @@ const RESIDUAL_EXTRA: [Feature; 4] = [
     feat("residual_steering", "1", 1.0, "the agent's own previous steering action (before scaling and adding)"),
 ];
 
+/// Entries after those when `observer.observed` is set. The `dxr` observer's own estimate is
+/// left out: the lidar's gap is precise (0.12 m noise in the noisy sensors) while that observer
+/// lags it by about a metre when the leader brakes (its gain bounds the acceleration it follows).
+const OBSERVER_EXTRA: [Feature; 2] = [
+    feat("lateral_offset_est", "m", 3.5, "the dyr observer's estimate of dyr itself: the camera's reading filtered"),
+    feat("relative_heading_est", "rad", 0.2, "the psi_r observer's estimate of psi_r itself: the stereo heading filtered"),
+];
+
 /// The most entries the configured extras add.
-pub const EXTRA_MAX: usize = ACTUATOR_EXTRA.len() + RESIDUAL_EXTRA.len();
+pub const EXTRA_MAX: usize = ACTUATOR_EXTRA.len() + RESIDUAL_EXTRA.len() + OBSERVER_EXTRA.len();
 
 /// The longest observation of any configuration.
 pub const OBS_CAP: usize = OBS_MAX + EXTRA_MAX;
 
 /// What an env's observation holds: its mode's features, then the actuator entries (when
-/// `actuators.observed`), then the residual entries (with a `residual` base).
+/// `actuators.observed`), then the residual entries (with a `residual` base), then the
+/// observers' signal estimates (when `observer.observed`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Layout {
     /// The mode.
@@ -111,6 +120,8 @@ pub struct Layout {
     pub actuators: bool,
     /// Whether the residual entries follow.
     pub residual: bool,
+    /// Whether the observers' signal estimates follow.
+    pub observer: bool,
 }
 
 impl Layout {
@@ -123,30 +134,39 @@ impl Layout {
         if self.residual {
             f.extend_from_slice(&RESIDUAL_EXTRA);
         }
+        if self.observer {
+            f.extend_from_slice(&OBSERVER_EXTRA);
+        }
         f
     }
 
     /// Length of the observation vector.
     #[allow(clippy::len_without_is_empty)] // a layout, not a container
     pub fn len(self) -> usize {
-        self.mode.len() + if self.actuators { ACTUATOR_EXTRA.len() } else { 0 } + if self.residual { RESIDUAL_EXTRA.len() } else { 0 }
+        let extra = |on: bool, f: &[Feature]| if on { f.len() } else { 0 };
+        self.mode.len() + extra(self.actuators, &ACTUATOR_EXTRA) + extra(self.residual, &RESIDUAL_EXTRA) + extra(self.observer, &OBSERVER_EXTRA)
     }
 }
 
-/// The extra entries' values (already normalized): the actuators' `[applied, pending]` and the
-/// residual's `[base, own]` actions, each where the layout has them.
+/// The extra entries' values: the actuators' `[applied, pending]` and the residual's `[base,
+/// own]` actions (already normalized), and the observers' `[dyr, psi_r]` estimates (physical),
+/// each where the layout has them.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Extras {
     /// Applied torque and steering, then the dead time's pending mean.
     pub actuators: Option<[[f64; 2]; 2]>,
     /// The base's action for this step, then the agent's own previous action.
     pub residual: Option<[[f64; 2]; 2]>,
+    /// The lateral observers' estimates of `dyr` [m] and `psi_r` [rad].
+    pub observer: Option<[f64; 2]>,
 }
 
-/// Writes `extras` into `out` (the slice after the mode's entries), clipped like every entry.
+/// Writes `extras` into `out` (the slice after the mode's entries), scaled and clipped like
+/// every entry.
 pub fn extras_into(extras: &Extras, out: &mut [f32]) {
-    let vals = extras.actuators.into_iter().chain(extras.residual).flatten().flatten();
-    for (o, x) in out.iter_mut().zip(vals) {
+    let actions = extras.actuators.into_iter().chain(extras.residual).flatten().flatten();
+    let observer = extras.observer.into_iter().flat_map(|v| v.into_iter().zip(&OBSERVER_EXTRA).map(|(x, f)| x / f.scale));
+    for (o, x) in out.iter_mut().zip(actions.chain(observer)) {
         *o = if x.is_finite() { x.clamp(-OBS_BOUND, OBS_BOUND) as f32 } else { 0.0 };
     }
 }
