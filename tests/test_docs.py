@@ -6,11 +6,11 @@ references, bad markup) from the package's own definitions. Only budgets shrink 
 episodes, seconds, seeds, and the conditions and tests the planners play), by the substitutions
 below; no flag is added that a user would not type.
 
-The commands run in four parts of the site, each in a scratch copy of its own, so that the test
+The commands run in five parts of the site, each in a scratch copy of its own, so that the test
 run's workers can run them side by side: the pages up to training; the learned controllers and
-the protocols, which evaluate them; the model-based references; and Ray, the paper's
-reproduction, speed and reliability. A part reads nothing another writes: a command that did
-would fail here, in a copy without it."""
+the protocols, which evaluate them; the experiments on the residual; the model-based
+references; and Ray, the paper's reproduction, speed and reliability. A part reads nothing
+another writes: a command that did would fail here, in a copy without it."""
 
 from __future__ import annotations
 
@@ -123,6 +123,7 @@ OWN_TEST = (SPHINX,)
 #: its --durations report lists): every page not in a later part is in the first.
 LATER_PARTS = {
     "learned": ("learned.md", "protocols.md"),
+    "experiments": ("learned-experiments.md",),
     "model_based": ("model-based.md",),
     "machines": ("ray.md", "reproduction.md", "performance.md", "reliability.md"),
 }
