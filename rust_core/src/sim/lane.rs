@@ -146,7 +146,7 @@ impl<'a, L: Real> Lane<'a, L> {
     /// Follower `i`'s observers' estimates of their signals themselves (`dxr`, `dyr`, `psi_r`,
     /// not their rates): the readings as the observers track them.
     pub fn signal_estimates(&self, i: usize) -> [f64; 3] {
-        self.sim.rows[i].observers.lane(self.j).map(|c| c.y_hat())
+        self.sim.rows[i].observers.channels.map(|c| c.y_hat().lane(self.j))
     }
 
     /// Whether the plant's state is finite.

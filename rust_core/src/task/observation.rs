@@ -164,9 +164,16 @@ pub struct Extras {
 /// Writes `extras` into `out` (the slice after the mode's entries), scaled and clipped like
 /// every entry.
 pub fn extras_into(extras: &Extras, out: &mut [f32]) {
-    let actions = extras.actuators.into_iter().chain(extras.residual).flatten().flatten();
-    let observer = extras.observer.into_iter().flat_map(|v| v.into_iter().zip(&OBSERVER_EXTRA).map(|(x, f)| x / f.scale));
-    for (o, x) in out.iter_mut().zip(actions.chain(observer)) {
+    let (mut vals, mut n) = ([0.0f64; EXTRA_MAX], 0);
+    for [[a, b], [c, d]] in extras.actuators.into_iter().chain(extras.residual) {
+        vals[n..n + 4].copy_from_slice(&[a, b, c, d]);
+        n += 4;
+    }
+    if let Some([dyr, psi_r]) = extras.observer {
+        vals[n..n + 2].copy_from_slice(&[dyr / OBSERVER_EXTRA[0].scale, psi_r / OBSERVER_EXTRA[1].scale]);
+        n += 2;
+    }
+    for (o, &x) in out.iter_mut().zip(&vals[..n]) {
         *o = if x.is_finite() { x.clamp(-OBS_BOUND, OBS_BOUND) as f32 } else { 0.0 };
     }
 }
