@@ -158,6 +158,22 @@ pub fn join(prefix: &str, name: impl fmt::Display) -> String {
     if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") }
 }
 
+/// Reads a boolean only from a boolean (`#[serde(deserialize_with = "strict_bool")]`): readers
+/// that coerce by truthiness (Python's, where `"no"` is true) would otherwise accept anything.
+pub fn strict_bool<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<bool, D::Error> {
+    struct Strict;
+    impl serde::de::Visitor<'_> for Strict {
+        type Value = bool;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("true or false")
+        }
+        fn visit_bool<E: serde::de::Error>(self, v: bool) -> std::result::Result<bool, E> {
+            Ok(v)
+        }
+    }
+    d.deserialize_any(Strict)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,20 +197,4 @@ mod tests {
         let e = check("", "dt", f64::NAN, Interval::POSITIVE).unwrap_err();
         assert_eq!(e.to_string(), "dt = NaN is out of range; allowed: (0, inf)");
     }
-}
-
-/// Reads a boolean only from a boolean (`#[serde(deserialize_with = "strict_bool")]`): readers
-/// that coerce by truthiness (Python's, where `"no"` is true) would otherwise accept anything.
-pub fn strict_bool<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<bool, D::Error> {
-    struct Strict;
-    impl serde::de::Visitor<'_> for Strict {
-        type Value = bool;
-        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-            f.write_str("true or false")
-        }
-        fn visit_bool<E: serde::de::Error>(self, v: bool) -> std::result::Result<bool, E> {
-            Ok(v)
-        }
-    }
-    d.deserialize_any(Strict)
 }

@@ -167,7 +167,7 @@ impl<L: Real> LeaderLanes<L> {
     /// gives them, if `t` lies on the piece it holds.
     pub fn speed_at(&self, j: usize, t: f64) -> Option<(f64, f64)> {
         let (lo, hi) = (self.lo.lane(j), self.hi.lane(j));
-        if !(lo <= t && t < hi) || !L::mask_lane(self.scripted, j) {
+        if !(L::mask_lane(self.scripted, j) && lo <= t && t < hi) {
             return None;
         }
         let (va, a) = (self.va.lane(j), self.a.lane(j));

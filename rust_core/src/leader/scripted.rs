@@ -237,6 +237,10 @@ impl HeadingSample {
     }
 }
 
+/// A heading step as [`HeadingProfile::step_of`] reads it: `(start, 1 / length, delta, heading
+/// before, lane-change heading before, whether a lane change)`.
+pub(crate) type StepRead = (f64, f64, f64, f64, f64, bool);
+
 impl HeadingProfile {
     /// A straight path.
     pub fn straight() -> Self {
@@ -287,10 +291,9 @@ impl HeadingProfile {
     }
 
     /// What [`HeadingProfile::at_near`] reads of the step a sample of `index` steps begun lies
-    /// in: `(start, 1 / length, delta, heading before, lane-change heading before, whether a
-    /// lane change)` of step `index - 1` (`None` before the first), and where the next begins
-    /// (infinite after the last).
-    pub(crate) fn step_of(&self, index: usize) -> (Option<(f64, f64, f64, f64, f64, bool)>, f64) {
+    /// in: step `index - 1` (`None` before the first), and where the next begins (infinite after
+    /// the last).
+    pub(crate) fn step_of(&self, index: usize) -> (Option<StepRead>, f64) {
         let next = self.steps.get(index).map_or(f64::INFINITY, |n| n.start);
         let current = index.checked_sub(1).map(|i| {
             let (st, (psi0, lane0)) = (&self.steps[i], self.before[i]);

@@ -436,7 +436,7 @@ fn atan_one(x: f64) -> f64 {
 fn sin_one(x: f64) -> f64 {
     let a = x.abs();
     let q = a * SIN_FOPI;
-    if !(q < 4.0e15) {
+    if q.is_nan() || q >= 4.0e15 {
         // NaN, infinite or far out: the lanes' arithmetic, whose floors have no shortcut.
         return sin_select(x);
     }
@@ -465,6 +465,7 @@ const TINY: f64 = 1.0 / 134_217_728.0; // 2^-27
 /// `4 / pi`: the sine's octant of `|x|` is `floor(|x| 4 / pi)` (Cephes' `FOPI`).
 const SIN_FOPI: f64 = 1.273_239_544_735_162_7;
 const ATAN_T3P8: f64 = 2.414_213_562_373_095; // tan(3 pi / 8)
+#[allow(clippy::excessive_precision)] // Cephes' digits, as published
 const ATAN_MOREBITS: f64 = 6.123233995736765886130e-17;
 
 /// The arctangent, as a lane polynomial (Cephes' `atan`: three ranges, a (4, 5) rational
@@ -497,6 +498,7 @@ fn atan_select<L: Real>(x: L) -> L {
 
 /// [`atan`] of `x` from its range's reduced argument `t`, offset `y0` and correction `more`.
 #[cfg_attr(not(debug_assertions), inline(always))]
+#[allow(clippy::excessive_precision)] // Cephes' coefficients, as published
 fn atan_tail<L: Real>(x: L, t: L, y0: L, more: L) -> L {
     const P: [f64; 5] = [-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1, -1.228866684490136173410e2, -6.485021904942025371773e1];
     const Q: [f64; 6] = [1.0, 2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2, 4.853903996359136964868e2, 1.945506571482613964425e2];
@@ -526,6 +528,7 @@ fn sin_select<L: Real>(x: L) -> L {
 
 /// The cosine (`cosine`) or sine polynomial of `|x| = a` reduced by `j` eighths of a turn.
 #[cfg_attr(not(debug_assertions), inline(always))]
+#[allow(clippy::excessive_precision)] // Cephes' coefficients, as published
 fn sin_tail<L: Real>(a: L, j: L, cosine: bool) -> L {
     const S: [f64; 6] = [1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6, -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1];
     const C: [f64; 6] = [-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7, 2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2];
