@@ -205,6 +205,11 @@ def test_activations_are_taken_by_name_and_unknown_ones_are_refused() -> None:
 def test_learning_leaves_nothing_in_the_temporary_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import tempfile
 
+    # torch 2.15 makes its compile cache's folder in the temporary directory when torch._dynamo
+    # is first imported, which building the first Adam optimizer does: imported here, so that
+    # only what the training itself leaves is in tmp_path, whatever ran before in this process.
+    import torch._dynamo  # noqa: F401
+
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     s = defaults("ppo", preset="fast")
     s["hyperparameters"].update(n_steps=16, batch_size=32, n_epochs=1, policy_kwargs={"net_arch": [8]})
