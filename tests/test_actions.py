@@ -1,7 +1,6 @@
 """The agent's action and observation options through every Python interface: residual policies on
 a base controller that runs in Rust, the rate mode, observed actuators and observers; the training
-presets and
-the split of a model's env kwargs into the agent's and the world's."""
+presets and the split of a model's env kwargs into the agent's and the world's."""
 
 from __future__ import annotations
 
