@@ -242,6 +242,44 @@ def test_held_out_conditions_lie_outside_the_suite_and_the_randomisation() -> No
         carfollow.make("carfollow/Random-v0", **dict(c.sections)).reset(seed=0)
 
 
+def test_shifted_conditions_play_other_episodes_and_sensors_than_any_training() -> None:
+    from carfollow._core import default_config
+    from carfollow.benchmark import conditions_named
+    from carfollow.conditions import CONDITIONS, DOMAIN_RANDOMIZATION, HELD_OUT, NOISY_SENSORS, SHIFTED, UNSEEN
+
+    assert not set(SHIFTED) & (set(CONDITIONS) | set(UNSEEN))
+    assert conditions_named(["shifted"]) == list(SHIFTED)
+    assert conditions_named(["unseen", "shifted", "nominal"]) == [*UNSEEN, *SHIFTED, "nominal"]
+    assert list(HELD_OUT) == ["unseen", "shifted"]
+    with pytest.raises(ConfigError, match="held-out group: 'unseen', 'shifted'"):
+        conditions_named(["shifted_a_bit"])
+    # The episodes: every changed bound of the generator leaves the training's (its defaults).
+    trained = default_config()["random"]
+    s = {name: c.sections for name, c in SHIFTED.items()}
+    fast = s["highway_36ms"]["random"]
+    assert fast["initial_speed"][1] > trained["initial_speed"][1] and fast["speed"][1] > trained["speed"][1]
+    assert s["hard_brakes"]["random"]["hard_brake"][0] > trained["hard_brake"][1]
+    assert s["hard_brakes"]["random"]["speed_event_weights"][2] > trained["speed_event_weights"][2]
+    curves = s["tight_curves"]["random"]
+    assert curves["curve_heading_max"] > trained["curve_heading_max"]
+    assert curves["lateral_accel_max"] > trained["lateral_accel_max"]
+    # The sensors: no randomisation loses readings or slows a channel.
+    assert DOMAIN_RANDOMIZATION["sensors"] == NOISY_SENSORS and not any("dropout" in v for v in NOISY_SENSORS.values())
+    sensor_draws = {k for k in DOMAIN_RANDOMIZATION["randomize"] if "sensor" in k}
+    assert sensor_draws == {"sensor_noise_scale", "sensor_delay", "ideal_sensors"}
+    for ch, v in NOISY_SENSORS.items():
+        assert s["dropout_20pct"]["sensors"][ch] == {**v, "dropout": 0.2}
+        assert s["slow_sensors"]["sensors"][ch]["rate_hz"] == v["rate_hz"] / 2
+    worn = s["worn_tires"]
+    assert worn["vehicle"]["cornering_front"] < DOMAIN_RANDOMIZATION["randomize"]["cornering_front"][0]
+    assert worn["controller"]["model"]["cornering_front"] == default_config()["vehicle"]["cornering_front"]
+    for name, c in SHIFTED.items():  # each is a valid world, and it changes the episode or the world
+        env = carfollow.make("carfollow/Random-v0", **dict(c.sections))
+        shifted = env.reset(seed=10_000)[0]
+        nominal = carfollow.make("carfollow/Random-v0").reset(seed=10_000)[0]
+        assert name == "worn_tires" or not np.array_equal(shifted, nominal), name
+
+
 def test_validation_conditions_are_neither_the_suites_nor_the_held_out_ones() -> None:
     from carfollow.conditions import ALL_CONDITIONS, CONDITIONS, DOMAIN_RANDOMIZATION, VALIDATION
     from carfollow.evaluation import SEED0, VALIDATION_SEED0

@@ -95,6 +95,11 @@ def test_benchmark_command_writes_the_leaderboard(tmp_path: Path) -> None:
         assert (out / png).stat().st_size > 5000
     listed = subprocess.run(["carfollow", "benchmark", "--list"], capture_output=True, text=True, check=True)
     assert all(name in listed.stdout for name in REQUIRED)
+    from carfollow.conditions import HELD_OUT
+
+    for group, conditions in HELD_OUT.items():  # each held-out group under its --conditions name
+        below = listed.stdout.split(f"(--conditions {group})")[1]
+        assert all(f"\n{name} " in below for name in conditions), group
 
 
 def test_several_runs_of_a_policy_aggregate_with_confidence_intervals(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from carfollow import cluster
-from carfollow.conditions import ALL_CONDITIONS, CONDITIONS, DOMAIN_RANDOMIZATION, UNSEEN, Condition
+from carfollow.conditions import ALL_CONDITIONS, CONDITIONS, DOMAIN_RANDOMIZATION, HELD_OUT, Condition
 from carfollow.env import merge_sections
 from carfollow.errors import ConfigError
 from carfollow.evaluation import RECORDED, SEED0
@@ -143,22 +143,17 @@ def _aggregate(runs: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
     return out
 
 
-#: The ``--conditions`` name that stands for every held-out condition (``carfollow.conditions.UNSEEN``).
-UNSEEN_NAME = "unseen"
-
-
 def conditions_named(conditions: Sequence[str] | None) -> list[str]:
-    """The conditions to play: the suite's (None), or the names given, ``"unseen"`` standing for
-    every held-out condition."""
+    """The conditions to play: the suite's (None), or the names given, a held-out group's name
+    (``"unseen"``, ``"shifted"``: ``carfollow.conditions.HELD_OUT``) standing for its conditions."""
     if conditions is None:
         return list(CONDITIONS)
-    names = [n for c in conditions for n in (UNSEEN if c == UNSEEN_NAME else [c])]
+    names = [n for c in conditions for n in HELD_OUT.get(c, [c])]
     unknown = [c for c in names if c not in ALL_CONDITIONS]
     if unknown:
-        raise ConfigError(
-            f"unknown conditions {unknown}; allowed: {', '.join(ALL_CONDITIONS)} "
-            f"or {UNSEEN_NAME!r} (every held-out one)"
-        )
+        groups = ", ".join(repr(g) for g in HELD_OUT)
+        allowed = ", ".join(ALL_CONDITIONS)
+        raise ConfigError(f"unknown conditions {unknown}; allowed: {allowed} or a held-out group: {groups}")
     return names
 
 

@@ -156,14 +156,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from carfollow import benchmark
-    from carfollow.conditions import UNSEEN
+    from carfollow.conditions import HELD_OUT
 
     if args.list:
+        about = {
+            "unseen": "outside the suite and the training randomisation's ranges",
+            "shifted": "other episodes, sensor faults and tires than any training's",
+        }
         for name, c in benchmark.CONDITIONS.items():
             print(f"{name:16s} {c.description}")
-        print("\nheld out (--conditions unseen): outside the suite and the training randomisation's ranges")
-        for name, c in UNSEEN.items():
-            print(f"{name:16s} {c.description}")
+        for group, conditions in HELD_OUT.items():
+            print(f"\nheld out (--conditions {group}): {about[group]}")
+            for name, c in conditions.items():
+                print(f"{name:16s} {c.description}")
         return 0
     if args.out is None:
         raise carfollow.ConfigError("--out is required (the directory for the leaderboard)")
@@ -307,8 +312,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="play this id's episodes (Random-v0's also plays both maneuvers; a platoon id scores "
                         "the agent's follower)")  # fmt: skip
     b.add_argument("--conditions", nargs="+", metavar="NAME",
-                   help="a subset of the suite (default: all), held-out conditions, or 'unseen' for all of "
-                        "those")  # fmt: skip
+                   help="a subset of the suite (default: all), held-out conditions, or a held-out group: "
+                        "'unseen', 'shifted'")  # fmt: skip
     b.add_argument("--out", type=Path, help="output directory")
     b.add_argument("--ray", metavar="ADDRESS",
                    help="play the runs as Ray tasks on a cluster: local, auto or ray://HOST:PORT (the same "

@@ -13,7 +13,16 @@ from typing import Any
 
 from carfollow.env import merge_sections
 
-__all__ = ["ALL_CONDITIONS", "CONDITIONS", "DOMAIN_RANDOMIZATION", "UNSEEN", "VALIDATION", "Condition"]
+__all__ = [
+    "ALL_CONDITIONS",
+    "CONDITIONS",
+    "DOMAIN_RANDOMIZATION",
+    "HELD_OUT",
+    "SHIFTED",
+    "UNSEEN",
+    "VALIDATION",
+    "Condition",
+]
 
 
 @dataclass(frozen=True)
@@ -189,8 +198,62 @@ UNSEEN: dict[str, Condition] = {
     ),
 }
 
+
+def _random(**fields: Any) -> dict[str, Any]:
+    """The random scenario generator's bounds (``random.*``) changed: other episodes."""
+    return {"random": fields}
+
+
+def _channels(rate_scale: float = 1.0, **fields: float) -> dict[str, Any]:
+    """The noisy sensors at ``rate_scale`` times their rates, with ``fields`` set on every channel."""
+    return {ch: {**v, "rate_hz": v["rate_hz"] * rate_scale, **fields} for ch, v in NOISY_SENSORS.items()}
+
+
+#: Held-out conditions of another kind: the world stays the paper's car, but the episodes are
+#: other episodes (the random generator's bounds, ``random.*``, outside the ones every training
+#: script draws from: faster roads, harder braking, tighter curves) or the sensors fail in ways
+#: the training never shows (lost readings, slower rates), or the tires wear where neither the
+#: randomisation nor the controllers' belief goes. ``carfollow benchmark --conditions shifted``
+#: plays them. The generator's bounds change the ``Random-v0`` episodes only: the two maneuvers
+#: played beside them stay the paper's.
+SHIFTED: dict[str, Condition] = {
+    "highway_36ms": Condition(
+        "the leader starting at 25-36 m/s and cruising at 25-38 m/s (training: 8-28 and 5-30)",
+        _random(initial_speed=[25.0, 36.0], speed=[25.0, 38.0]),
+    ),
+    "hard_brakes": Condition(
+        "the leader braking to standstill at 6-7.5 m/s² in 40 % of its speed events (training: 3-5 m/s², 15 %)",
+        _random(hard_brake=[6.0, 7.5], speed_event_weights=[0.3, 0.3, 0.4]),
+    ),
+    "tight_curves": Condition(
+        "curves turning up to 1 rad at up to 3.5 m/s² lateral acceleration, 60 % of the path events "
+        "(training: 0.5 rad, 2 m/s², 30 %)",
+        _random(curve_heading_max=1.0, lateral_accel_max=3.5, path_event_weights=[0.1, 0.3, 0.6]),
+    ),
+    "dropout_20pct": Condition(
+        "the noisy sensors losing 20 % of their readings, the last one held (training: none lost)",
+        {"sensors": _channels(dropout=0.2)},
+    ),
+    "slow_sensors": Condition(
+        "the noisy sensors at half their rates: gap and leader speed 10 Hz, camera and stereo 15 Hz, "
+        "odometry and IMU 50 Hz (training: the full rates)",
+        {"sensors": _channels(rate_scale=0.5)},
+    ),
+    "worn_tires": Condition(
+        "cornering stiffness 22 kN/rad front and rear, the controllers believing the nominal 40 "
+        "(randomisation: from 32)",
+        {
+            "vehicle": {"cornering_front": 22_000.0, "cornering_rear": 22_000.0},
+            "controller": {"model": {"cornering_front": 40_000.0, "cornering_rear": 40_000.0}},
+        },
+    ),
+}
+
+#: The held-out groups by their ``--conditions`` name.
+HELD_OUT: dict[str, dict[str, Condition]] = {"unseen": UNSEEN, "shifted": SHIFTED}
+
 #: Every named condition: the suite's, then the held-out ones.
-ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **UNSEEN}
+ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **UNSEEN, **SHIFTED}
 
 
 #: Validation conditions, for choosing among a run's checkpoints (``baselines/select_checkpoint.py``),
