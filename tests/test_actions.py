@@ -273,6 +273,9 @@ def test_shifted_conditions_play_other_episodes_and_sensors_than_any_training() 
     worn = s["worn_tires"]
     assert worn["vehicle"]["cornering_front"] < DOMAIN_RANDOMIZATION["randomize"]["cornering_front"][0]
     assert worn["controller"]["model"]["cornering_front"] == default_config()["vehicle"]["cornering_front"]
+    # Refereed on the exact position across the road, where the suite keeps its version's referee.
+    assert all(c.sections["termination"] == {"exact_road": True} for c in SHIFTED.values())
+    assert not any("termination" in c.sections for c in (*CONDITIONS.values(), *UNSEEN.values()))
     for name, c in SHIFTED.items():  # each is a valid world, and it changes the episode or the world
         env = carfollow.make("carfollow/Random-v0", **dict(c.sections))
         shifted = env.reset(seed=10_000)[0]

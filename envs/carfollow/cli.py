@@ -161,7 +161,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if args.list:
         about = {
             "unseen": "outside the suite and the training randomisation's ranges",
-            "shifted": "other episodes, sensor faults and tires than any training's",
+            "shifted": "other episodes, sensor faults and tires than any training's; off_road refereed exactly",
         }
         for name, c in benchmark.CONDITIONS.items():
             print(f"{name:16s} {c.description}")
