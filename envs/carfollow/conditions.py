@@ -213,17 +213,8 @@ def _channels(rate_scale: float = 1.0, **fields: float) -> dict[str, Any]:
 EXACT_ROAD: dict[str, Any] = {"termination": {"exact_road": True}}
 
 
-#: Held-out conditions of another kind: other episodes (the random generator's bounds,
-#: ``random.*``, outside the ones every training script draws from: faster roads, harder
-#: braking, tighter curves), sensors failing in ways the training never shows (lost readings,
-#: slower rates), and tires worn where neither the randomisation nor the controllers' belief
-#: goes; each on the paper's car otherwise. ``carfollow benchmark --conditions shifted``
-#: plays them. The generator's bounds change the ``Random-v0`` episodes only: the two maneuvers
-#: played beside them stay the paper's. They referee ``off_road`` on the car's exact position
-#: across the road (``termination.exact_road``), where the suite keeps the pair's first-order
-#: position so that its version's numbers stand: on tight curves at long gaps the first-order
-#: position is metres off, and it ended episodes of every policy whose car stayed on the road.
-SHIFTED: dict[str, Condition] = {
+# The shifted worlds, before their referee (SHIFTED, below).
+_shifted: dict[str, Condition] = {
     "highway_36ms": Condition(
         "the leader starting at 25-36 m/s and cruising at 25-38 m/s (training: 8-28 and 5-30)",
         _random(initial_speed=[25.0, 36.0], speed=[25.0, 38.0]),
@@ -255,7 +246,20 @@ SHIFTED: dict[str, Condition] = {
         },
     ),
 }
-SHIFTED = {name: Condition(c.description, merge_sections(c.sections, EXACT_ROAD)) for name, c in SHIFTED.items()}
+
+#: Held-out conditions of another kind: other episodes (the random generator's bounds,
+#: ``random.*``, outside the ones every training script draws from: faster roads, harder
+#: braking, tighter curves), sensors failing in ways the training never shows (lost readings,
+#: slower rates), and tires worn where neither the randomisation nor the controllers' belief
+#: goes; each on the paper's car otherwise. ``carfollow benchmark --conditions shifted``
+#: plays them. The generator's bounds change the ``Random-v0`` episodes only: the two maneuvers
+#: played beside them stay the paper's. They referee ``off_road`` on the car's exact position
+#: across the road (``termination.exact_road``), where the suite keeps the pair's first-order
+#: position so that its version's numbers stand: on tight curves at long gaps the first-order
+#: position is metres off, and it ended episodes of every policy whose car stayed on the road.
+SHIFTED: dict[str, Condition] = {
+    name: Condition(c.description, merge_sections(dict(c.sections), EXACT_ROAD)) for name, c in _shifted.items()
+}
 
 #: The held-out groups by their ``--conditions`` name.
 HELD_OUT: dict[str, dict[str, Condition]] = {"unseen": UNSEEN, "shifted": SHIFTED}
