@@ -276,10 +276,9 @@ def test_shifted_conditions_play_other_episodes_and_sensors_than_any_training() 
     # Refereed on the exact position across the road, where the suite keeps its version's referee.
     assert all(c.sections["termination"] == {"exact_road": True} for c in SHIFTED.values())
     assert not any("termination" in c.sections for c in (*CONDITIONS.values(), *UNSEEN.values()))
+    nominal = carfollow.make("carfollow/Random-v0").reset(seed=10_000)[0]
     for name, c in SHIFTED.items():  # each is a valid world, and it changes the episode or the world
-        env = carfollow.make("carfollow/Random-v0", **dict(c.sections))
-        shifted = env.reset(seed=10_000)[0]
-        nominal = carfollow.make("carfollow/Random-v0").reset(seed=10_000)[0]
+        shifted = carfollow.make("carfollow/Random-v0", **dict(c.sections)).reset(seed=10_000)[0]
         assert name == "worn_tires" or not np.array_equal(shifted, nominal), name
 
 

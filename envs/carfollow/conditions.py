@@ -141,8 +141,13 @@ DOMAIN_RANDOMIZATION: dict[str, Any] = {
 }
 
 
-def _scaled_noise(k: float) -> dict[str, Any]:
-    return {ch: {**v, "noise_std": v["noise_std"] * k} for ch, v in NOISY_SENSORS.items()}
+def _noisy(noise: float = 1, rate: float = 1, **fields: float) -> dict[str, Any]:
+    """The noisy sensors with their noise scaled by ``noise`` and their rates by ``rate``, and
+    ``fields`` set on every channel (the integer defaults keep the rates' integers as written)."""
+    return {
+        ch: {**v, "noise_std": v["noise_std"] * noise, "rate_hz": v["rate_hz"] * rate, **fields}
+        for ch, v in NOISY_SENSORS.items()
+    }
 
 
 def _delays(d: float) -> dict[str, Any]:
@@ -178,7 +183,7 @@ UNSEEN: dict[str, Condition] = {
         _believed_nominal(1100.0, 1800.0),
     ),
     "noise_x2": Condition(
-        "the noisy sensors' noise doubled (randomisation: up to 1.5x)", {"sensors": _scaled_noise(2.0)}
+        "the noisy sensors' noise doubled (randomisation: up to 1.5x)", {"sensors": _noisy(noise=2.0)}
     ),
     "delay_150ms": Condition(
         "150 ms perception latency on every ranging and vision channel (randomisation: up to 120 ms)",
@@ -204,11 +209,6 @@ def _random(**fields: Any) -> dict[str, Any]:
     return {"random": fields}
 
 
-def _channels(rate_scale: float = 1.0, **fields: float) -> dict[str, Any]:
-    """The noisy sensors at ``rate_scale`` times their rates, with ``fields`` set on every channel."""
-    return {ch: {**v, "rate_hz": v["rate_hz"] * rate_scale, **fields} for ch, v in NOISY_SENSORS.items()}
-
-
 #: The referee of ``off_road`` on the exact position across the road, not the first-order one.
 EXACT_ROAD: dict[str, Any] = {"termination": {"exact_road": True}}
 
@@ -230,12 +230,12 @@ _shifted: dict[str, Condition] = {
     ),
     "dropout_20pct": Condition(
         "the noisy sensors losing 20 % of their readings, the last one held (training: none lost)",
-        {"sensors": _channels(dropout=0.2)},
+        {"sensors": _noisy(dropout=0.2)},
     ),
     "slow_sensors": Condition(
         "the noisy sensors at half their rates: gap and leader speed 10 Hz, camera and stereo 15 Hz, "
         "odometry and IMU 50 Hz (training: the full rates)",
-        {"sensors": _channels(rate_scale=0.5)},
+        {"sensors": _noisy(rate=0.5)},
     ),
     "worn_tires": Condition(
         "cornering stiffness 22 kN/rad front and rear, the controllers believing the nominal 40 "
@@ -276,8 +276,8 @@ ALL_CONDITIONS: dict[str, Condition] = {**CONDITIONS, **UNSEEN, **SHIFTED}
 #: conditions nor its episodes.
 VALIDATION: dict[str, Condition] = {
     "nominal": _base["nominal"],
-    "noise_0.5x": Condition("the noisy sensors at half their noise", {"sensors": _scaled_noise(0.5)}),
-    "noise_1.25x": Condition("the noisy sensors at 1.25 times their noise", {"sensors": _scaled_noise(1.25)}),
+    "noise_0.5x": Condition("the noisy sensors at half their noise", {"sensors": _noisy(noise=0.5)}),
+    "noise_1.25x": Condition("the noisy sensors at 1.25 times their noise", {"sensors": _noisy(noise=1.25)}),
     "delay_50ms": Condition("50 ms perception latency on every ranging and vision channel", {"sensors": _delays(0.05)}),
     "lag_0.2s": Condition(
         "torque lag 0.2 s, steering lag 0.05 s, 30 ms dead time",
@@ -298,7 +298,7 @@ VALIDATION["mild_combined"] = Condition(
     "the noisy sensors at 0.75 times their noise, 50 ms latency, torque lag 0.2 s, an 1800 kg car and a "
     "peak friction of 0.6",
     _combined(
-        {"sensors": _scaled_noise(0.75)},
+        {"sensors": _noisy(noise=0.75)},
         *(VALIDATION[k].sections for k in ("delay_50ms", "lag_0.2s", "mass_1800kg", "mu_0.6")),
     ),
 )
