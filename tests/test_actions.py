@@ -94,6 +94,24 @@ def test_vector_and_sb3_envs_match_the_single_env(residual: dict[str, object], o
         assert info["base_torque"] == v_info["base_torque"][0]
 
 
+def test_a_zero_steering_scale_leaves_the_steering_to_the_base_in_the_batch() -> None:
+    # Torque-only residual: two envs of one native batch on the same seed, one agent steering at
+    # random and one not, drive the same car; only the observed own action tells them apart.
+    kwargs = {"residual": {"base": "smc", "scale": 0.5, "steering_scale": 0.0}, "actuators": LAGS}
+    vec = gym.make_vec("carfollow/Random-v0", num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+    obs, _ = vec.reset(seed=[7, 7])
+    own = names(carfollow.make("carfollow/Random-v0", **kwargs))
+    keep = [i for i, n in enumerate(own) if n != "residual_steering"]
+    rng = np.random.default_rng(1)
+    for _ in range(150):
+        torque = rng.uniform(-1, 1)
+        a = np.array([[torque, rng.choice([-1.0, 1.0])], [torque, 0.0]], np.float32)
+        obs, _, _, _, info = vec.step(a)
+        np.testing.assert_array_equal(obs[0, keep], obs[1, keep])
+        assert info["steering"][0] == info["steering"][1] and info["torque"][0] == info["torque"][1]
+    assert obs[0, own.index("residual_steering")] != 0.0
+
+
 def test_platoon_agents_act_on_a_residual() -> None:
     env = carfollow.make("carfollow/Platoon-v0", residual=RESIDUAL, actuators=LAGS)
     obs, _ = env.reset(seed=0)
@@ -115,7 +133,7 @@ def test_platoon_agents_act_on_a_residual() -> None:
         ({"residual": {"base": "mpc"}}, "residual.base"),
         (
             {"residual": {"base": "smc", "steering_scale": 2.5}},
-            "residual.steering_scale = 2.5 is out of range; allowed: (0, 2]",
+            "residual.steering_scale = 2.5 is out of range; allowed: [0, 2]",
         ),
         ({"residual": {"scale": 0.5}}, "residual"),
         (

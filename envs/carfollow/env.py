@@ -131,8 +131,8 @@ class CarFollowEnv(gym.Env[np.ndarray, np.ndarray]):
     0.5}`` adds the agent's action, times ``scale``, to a base controller's, which runs in Rust
     inside the step on the follower's sensors and observers (the paper's reference, headway PD
     or IDM with pure pursuit; ``controller`` sets their limits and model): the command is
-    ``clip(base + scale * action)`` (``"steering_scale"`` gives the steering its own authority),
-    a zero action drives exactly as the base, and
+    ``clip(base + scale * action)`` (``"steering_scale"`` gives the steering its own authority;
+    at 0 the base steers alone), a zero action drives exactly as the base, and
     ``info["base_torque"]``, ``info["base_steering"]`` hold the base's action. Both work in the
     vector envs and, for the agents' followers, in platoons; with both, the rate mode integrates
     the agent's part.

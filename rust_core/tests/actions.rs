@@ -83,10 +83,24 @@ fn residual_steering_scale_sets_the_steering_authority_alone() {
     assert_eq!(a.state().sim, b.state().sim, "steering_scale equal to scale is the one scale, bit for bit");
     let base = [info(&c, "base_torque"), info(&c, "base_steering")];
     assert_eq!(c.row_action(0), [(base[0] + 0.5 * 0.2).clamp(-1.0, 1.0), (base[1] + 0.1 * -0.4).clamp(-1.0, 1.0)]);
-    let bad = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(0.0) }), ..Default::default() };
-    let Err(e) = Task::new(&bad, 0) else { panic!("a steering_scale of 0 is refused") };
-    let e = e.to_string();
-    assert!(e.contains("residual.steering_scale") && e.contains("(0, 2]"), "{e}");
+    let bad = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(-0.1) }), ..Default::default() };
+    let Err(e) = Task::new(&bad, 0) else { panic!("a negative steering_scale is refused") };
+    assert_eq!(e.to_string(), "residual.steering_scale = -0.1 is out of range; allowed: [0, 2]");
+}
+
+#[test]
+fn a_zero_steering_scale_leaves_the_steering_to_the_base() {
+    // Torque-only: the agent's steering entry is ignored, whatever it is; its torque still adds.
+    let cfg = Config { residual: Some(ResidualParams { base: ResidualBase::Smc, scale: 0.5, steering_scale: Some(0.0) }), ..Default::default() };
+    let (mut a, mut b) = (Task::new(&cfg, 3).unwrap(), Task::new(&cfg, 3).unwrap());
+    for k in 0..80 {
+        let s = if k % 2 == 0 { 1.0 } else { -1.0 };
+        a.step([0.3, s]).unwrap();
+        b.step([0.3, 0.0]).unwrap();
+        let base = [info(&a, "base_torque"), info(&a, "base_steering")];
+        assert_eq!(a.row_action(0), [(base[0] + 0.5 * 0.3).clamp(-1.0, 1.0), base[1].clamp(-1.0, 1.0)]);
+    }
+    assert_eq!(a.state().sim, b.state().sim, "the steering entry changes nothing, bit for bit");
 }
 
 #[test]

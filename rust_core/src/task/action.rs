@@ -78,7 +78,8 @@ pub struct ResidualParams {
     #[serde(default = "default_scale")]
     pub scale: f64,
     /// The steering's authority where it differs from the torque's (`scale` when absent): the
-    /// steering command is `clip(base + steering_scale * action[1])`.
+    /// steering command is `clip(base + steering_scale * action[1])`. At 0 the base steers alone
+    /// (a torque-only residual; the agent's `action[1]` is ignored).
     #[serde(default)]
     pub steering_scale: Option<f64>,
 }
@@ -112,13 +113,15 @@ impl ResidualBase {
 
 /// The range of a residual's scale.
 pub const SCALE_RANGE: Interval = Interval::open_closed(0.0, 2.0);
+/// The range of the steering's own scale: 0 leaves the steering to the base.
+pub const STEERING_SCALE_RANGE: Interval = Interval::closed(0.0, 2.0);
 
 impl ResidualParams {
     /// Checks the fields.
     pub fn validate(&self, p: &str) -> Result<()> {
         check(p, "scale", self.scale, SCALE_RANGE)?;
         if let Some(s) = self.steering_scale {
-            check(p, "steering_scale", s, SCALE_RANGE)?;
+            check(p, "steering_scale", s, STEERING_SCALE_RANGE)?;
         }
         Ok(())
     }
