@@ -100,7 +100,7 @@ def test_a_zero_steering_scale_leaves_the_steering_to_the_base_in_the_batch() ->
     kwargs = {"residual": {"base": "smc", "scale": 0.5, "steering_scale": 0.0}, "actuators": LAGS}
     vec = gym.make_vec("carfollow/Random-v0", num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
     obs, _ = vec.reset(seed=[7, 7])
-    own = names(carfollow.make("carfollow/Random-v0", **kwargs))
+    own = names(vec)
     keep = [i for i, n in enumerate(own) if n != "residual_steering"]
     rng = np.random.default_rng(1)
     for _ in range(150):
