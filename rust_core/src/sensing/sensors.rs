@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::actuator::MAX_DELAY;
 use crate::model::delay::DelayLine;
-use crate::error::{Interval, Result, check, join};
+use crate::error::{Error, Interval, Result, check, join};
 use crate::model::lanes::Real;
 use crate::rng::unit;
 
@@ -200,8 +200,7 @@ impl SampledChannel {
     pub fn sample(&mut self, truth: f64, step: u64, physics_hz: f64, rng: &mut ChaCha8Rng) -> f64 {
         if self.params.is_ideal() {
             // The truth, as the general path below computes it for an ideal channel (no delay,
-            // hold, loss or noise: `truth + 0.0`, which turns -0 into +0), without its branches:
-            // a noisy suite's other channels are mostly ideal.
+            // hold, loss or noise: `truth + 0.0`, which turns -0 into +0), without its branches.
             self.held = truth + 0.0;
             return self.held;
         }
@@ -265,8 +264,8 @@ impl SampledChannel {
 /// The sensor suite of one follower: seeded noise and dropout, delay lines, zero-order holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sensors {
-    /// Every channel ideal: readings are the truth.
-    ideal: bool,
+    /// Bit `i` set: channel `i` is not ideal. 0: every channel is, and the readings are the truth.
+    real: u8,
     physics_hz: f64,
     rng: ChaCha8Rng,
     channels: [SampledChannel; CHANNELS],
@@ -279,7 +278,7 @@ impl Sensors {
     pub fn new(params: &SensorParams, physics_hz: f64, seed: u64) -> Self {
         let channels = params.channels();
         Self {
-            ideal: channels.iter().all(Channel::is_ideal),
+            real: Self::real(&channels),
             physics_hz,
             rng: ChaCha8Rng::seed_from_u64(seed),
             channels: channels.map(|c| SampledChannel::new(c, physics_hz)),
@@ -287,25 +286,42 @@ impl Sensors {
         }
     }
 
+    /// The mask of the channels that are not ideal.
+    fn real(channels: &[Channel; CHANNELS]) -> u8 {
+        channels.iter().enumerate().filter(|(_, c)| !c.is_ideal()).fold(0, |m, (i, _)| m | 1 << i)
+    }
+
     /// Checks a restored suite.
     pub fn validate(&self) -> Result<()> {
         for (name, c) in NAMES.iter().zip(&self.channels) {
             c.validate(&join("sensors", name))?;
         }
+        if self.real != Self::real(&self.channels.each_ref().map(|c| c.params)) {
+            return Err(Error::State("sensors.real: the mask of the channels that are not ideal disagrees with their parameters".into()));
+        }
         Ok(())
     }
 
     /// Reads the sensors at physics step `step` given the true values; `step == 0` samples
-    /// every channel.
-    #[inline]
+    /// every channel. Out of line: inlined into the lanes' step, which calls it for the lanes
+    /// whose suite is not ideal only, it cost the default (ideal) step 0.4 % more instructions.
+    #[inline(never)]
     pub fn measure(&mut self, truth: &Measurement, step: u64) -> Measurement {
-        if self.ideal {
+        if self.real == 0 {
             self.held = truth.to_array();
             return *truth;
         }
         let truth = truth.to_array();
-        for (i, c) in self.channels.iter_mut().enumerate() {
-            self.held[i] = c.sample(truth[i], step, self.physics_hz, &mut self.rng);
+        // The ideal channels read what [`SampledChannel::sample`] reads for them (`truth + 0.0`),
+        // all at once and held here (their own `held` is not kept); the others in channel order,
+        // which is the order they draw from the stream in. Skipping the ideal ones by the mask
+        // saves their per-step check: a noisy suite's channels are mostly ideal.
+        self.held = truth.map(|v| v + 0.0);
+        let mut real = self.real;
+        while real != 0 {
+            let i = real.trailing_zeros() as usize;
+            real &= real - 1;
+            self.held[i] = self.channels[i].sample_real(truth[i], step, self.physics_hz, &mut self.rng);
         }
         Measurement::from_array(self.held)
     }
@@ -319,7 +335,7 @@ impl Sensors {
     /// `dxr`, `dyr`, `psi_r`) restart on its true values `truth`; returns the reading.
     pub fn restart_track(&mut self, truth: &Measurement) -> Measurement {
         let t = truth.to_array();
-        if self.ideal {
+        if self.real == 0 {
             self.held = t;
             return *truth;
         }
@@ -331,7 +347,7 @@ impl Sensors {
 
     /// Whether every channel is ideal (the readings are the truth, and no noise is drawn).
     pub fn is_ideal(&self) -> bool {
-        self.ideal
+        self.real == 0
     }
 
     /// The suite with the last reading `held` (an ideal suite's readings are kept outside it).
@@ -372,6 +388,27 @@ mod tests {
         }
         // Neither drew from the stream.
         assert_eq!(rng, ChaCha8Rng::seed_from_u64(3));
+    }
+
+    #[test]
+    fn a_mixed_suite_reads_what_its_channels_read_one_by_one() {
+        // The suite skips its ideal channels by a mask; each channel sampled on its own, in
+        // channel order from one stream, is what it stands for.
+        let noisy = Channel { noise_std: 0.1, rate_hz: 250.0, delay: 0.003, dropout: 0.2 };
+        let params = SensorParams { follower_speed: noisy, camera: Channel { noise_std: 0.05, ..Default::default() }, stereo: noisy, ..Default::default() };
+        let mut suite = Sensors::new(&params, 1000.0, 9);
+        let mut channels = params.channels().map(|c| SampledChannel::new(c, 1000.0));
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for k in 0..200u64 {
+            let t: [f64; CHANNELS] = std::array::from_fn(|c| if k % 7 == 0 { -0.0 } else { (k * 8 + c as u64) as f64 * 0.01 });
+            let got = suite.measure(&Measurement::from_array(t), k).to_array();
+            let want: [f64; CHANNELS] = std::array::from_fn(|c| channels[c].sample(t[c], k, 1000.0, &mut rng));
+            assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "step {k}");
+        }
+        assert_eq!(suite.rng, rng);
+        assert!(suite.validate().is_ok());
+        let tampered = Sensors { real: 0, ..suite };
+        assert!(tampered.validate().unwrap_err().to_string().contains("sensors.real"));
     }
 
     #[test]
