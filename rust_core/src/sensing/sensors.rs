@@ -207,7 +207,10 @@ impl SampledChannel {
         self.sample_real(truth, step, physics_hz, rng)
     }
 
-    /// [`Self::sample`] of a channel that is not ideal.
+    /// [`Self::sample`] of a channel that is not ideal. Always inlined: a call per channel and
+    /// physics step spent about a third of the channel's instructions saving and restoring
+    /// registers.
+    #[inline(always)]
     fn sample_real(&mut self, truth: f64, step: u64, physics_hz: f64, rng: &mut ChaCha8Rng) -> f64 {
         let ch = self.params;
         let value = if step == 0 {
@@ -221,9 +224,12 @@ impl SampledChannel {
             true
         } else {
             // Index of the sample period that `step` falls in: the float's floor, as the cast
-            // truncates it (for every float: a non-negative one truncates to its floor, and both
-            // saturate below zero), without a call of libm's `floor` on the generic target.
-            let idx = (step as f64 * ch.rate_hz / physics_hz + 1e-9) as u64;
+            // truncates it (the float is at least 1e-9, and a positive float truncates to its
+            // floor), without a call of libm's `floor` on the generic target. Through `i64`,
+            // whose conversions are one instruction each on x86-64 (`u64`'s are several): the
+            // same values, as `step` and the index stay below 2^63 (the index is at most `step`,
+            // the rate at most the physics rate).
+            let idx = (step as i64 as f64 * ch.rate_hz / physics_hz + 1e-9) as i64 as u64;
             let due = step == 0 || idx != self.last_sample;
             self.last_sample = idx;
             due
