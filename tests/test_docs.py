@@ -97,8 +97,8 @@ BUDGETS = {
     "--followers": "3",
     "--reports": "2",
 }
-#: Loops over training seeds run two of them (the benchmark aggregates over seeds).
-SEEDS = ("for s in 0 1 2 3 4;", "for s in 0 1;")
+#: Loops over training seeds (five or ten) run two of them (the benchmark aggregates over seeds).
+SEEDS = (r"for s in 0 1 2 3 4(?: 5 6 7 8 9)?;", "for s in 0 1;")
 #: Commands that plan in every episode's steps get one: the oracle's budget grid (eight planners
 #: in three conditions, which also runs in its first condition only) and the benchmarks with the
 #: oracle and with the MPC (5, 9 and 16 min at one episode in every condition on a 2-core AVX2
@@ -148,7 +148,7 @@ def commands(pages: list[Path] = PAGES) -> list[str]:
 def shrink(cmd: str) -> str:
     for flag, value in BUDGETS.items():
         cmd = re.sub(rf"{flag} \S+", f"{flag} {value}", cmd)
-    cmd = cmd.replace(*SEEDS)
+    cmd = re.sub(*SEEDS, cmd)
     if any(name in cmd for name in ONE_EPISODE):
         cmd = re.sub(r"--episodes \S+", "--episodes 1", cmd)
         cmd = re.sub(r"--conditions (\S+)(?: (?!-)\S+)*", r"--conditions \1", cmd)
