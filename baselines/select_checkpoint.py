@@ -3,6 +3,7 @@ conditions and episodes that the benchmark never plays.
 
     python baselines/select_checkpoint.py runs/residual_dr/seed* [--last 4] [--episodes 16]
         [--conditions NAME ...] [--ray ADDRESS]
+    python baselines/select_checkpoint.py runs/residual_dr/seed* --across OUT [--episodes 48]
 
 A run of ``baselines/train.py`` ends with its final model; with ``--checkpoint-every`` it also
 keeps checkpoints (``checkpoints/rl_model_N_steps.zip``). The candidates are the final model and
@@ -20,6 +21,13 @@ timesteps and the selection's table), a policy spec like any other
 (``carfollow benchmark --policies 'selected=runs/residual_dr/seed*/selected/model.zip'``); a
 sidecar beside each candidate checkpoint, so that it loads as one too; and the table of every
 candidate, printed.
+
+``--across OUT`` chooses one policy of a kind's runs instead (the one to ship, or to report as the
+kind's pick without looking at the benchmark): the candidates are the runs' ``selected/model.zip``
+(choose each run's first), they play the validation conditions on ``--episodes`` episodes (more
+than the runs' choice played, so that the pick does not ride on the episodes that chose each
+run's candidate: the first of them are the same), and the same order of keys chooses. Writes
+``OUT/model.zip`` and its ``model.json`` (the chosen run's, with the table of the runs).
 """
 
 from __future__ import annotations
@@ -110,15 +118,34 @@ def table(labels: Sequence[str], summaries: Sequence[Summary], reference: Summar
     return "\n".join(lines)
 
 
+def decide(
+    title: str, labels: Sequence[str], specs: Sequence[str], reference: Summary, entries: str, episodes: int,
+    conditions: Sequence[str], address: str | None,
+) -> tuple[int, dict[str, Any]]:  # fmt: skip
+    """Plays the candidates ``specs``, prints their table under ``title`` and returns the chosen
+    one's index and the choice's record (the candidates' summaries under ``entries``)."""
+    summaries = play(specs, conditions, episodes, address)
+    chosen = choose(summaries, reference)
+    md = table(labels, summaries, reference, chosen)
+    print(f"## {title}\n\nscore (failed episodes of {episodes}) per validation condition:\n\n{md}\n")
+    return chosen, {
+        "episodes": [VALIDATION_SEED0, VALIDATION_SEED0 + episodes - 1],
+        "conditions": list(conditions),
+        entries: {label: dict(s) for label, s in zip(labels, summaries, strict=True)},
+        "reference": dict(reference),
+        "chosen": labels[chosen],
+        "table": md,
+    }
+
+
 def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[str], address: str | None) -> None:
     (reference,) = play(["smc"], conditions, episodes, address)
     for run in runs:
         meta = run_meta(run)
         cands = candidates(run, meta, last)
-        summaries = play([str(p) for _, p in cands], conditions, episodes, address)
-        chosen = choose(summaries, reference)
         labels = [f"{steps:,} steps" + (" (final)" if p.name == "model.zip" else "") for steps, p in cands]
-        md = table(labels, summaries, reference, chosen)
+        specs = [str(p) for _, p in cands]
+        chosen, record = decide(str(run), labels, specs, reference, "candidates", episodes, conditions, address)
         steps, path = cands[chosen]
         out = run / "selected"
         out.mkdir(exist_ok=True)
@@ -126,17 +153,25 @@ def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[
         meta |= {
             "timesteps": steps,
             "checkpoint": f"chosen on the validation conditions ({path.relative_to(run)})",
-            "selection": {
-                "episodes": [VALIDATION_SEED0, VALIDATION_SEED0 + episodes - 1],
-                "conditions": list(conditions),
-                "candidates": {label: dict(s) for label, s in zip(labels, summaries, strict=True)},
-                "reference": dict(reference),
-                "chosen": labels[chosen],
-                "table": md,
-            },
+            "selection": record,
         }
         (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
-        print(f"## {run}\n\nscore (failed episodes of {episodes}) per validation condition:\n\n{md}\n")
+
+
+def select_across(
+    runs: Sequence[Path], out: Path, episodes: int, conditions: Sequence[str], address: str | None
+) -> None:
+    picks = [run / "selected" / "model.zip" for run in runs]
+    if missing := [str(run) for run, path in zip(runs, picks, strict=True) if not path.exists()]:
+        raise ConfigError(f"{', '.join(missing)} holds no selected/model.zip: choose each run's candidate first")
+    (reference,) = play(["smc"], conditions, episodes, address)
+    labels = [str(run) for run in runs]
+    title = f"one of {len(runs)} runs"
+    chosen, record = decide(title, labels, [str(p) for p in picks], reference, "runs", episodes, conditions, address)
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(picks[chosen], out / "model.zip")
+    meta = run_meta(runs[chosen] / "selected") | {"across": record}
+    (out / "model.json").write_text(json.dumps(meta, indent=2, default=str))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -146,6 +181,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=16, help="validation episodes per condition (default 16)")
     p.add_argument("--conditions", nargs="+", choices=list(VALIDATION), default=list(VALIDATION),
                    metavar="NAME", help=f"a subset of the validation conditions: {', '.join(VALIDATION)}")  # fmt: skip
+    p.add_argument("--across", type=Path, metavar="OUT",
+                   help="choose one of the runs' selected models instead, and write it to OUT")  # fmt: skip
     p.add_argument("--ray", metavar="ADDRESS", help="play as Ray tasks on a cluster (local, auto, ray://HOST:PORT)")
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -153,7 +190,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.last < 0:
         p.error(f"--last = {args.last}; allowed: an integer >= 0")
     try:
-        select(args.runs, args.last, args.episodes, args.conditions, args.ray)
+        if args.across is not None:
+            select_across(args.runs, args.across, args.episodes, args.conditions, args.ray)
+        else:
+            select(args.runs, args.last, args.episodes, args.conditions, args.ray)
     except ConfigError as e:
         p.error(str(e))
 

@@ -9,6 +9,7 @@ import csv
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +22,7 @@ import pytest
 import carfollow
 from carfollow.cli import json_sections, main
 from carfollow.episode import run_episode
+from carfollow.evaluation import VALIDATION_SEED0
 from carfollow.policies import RandomPolicy, load_model
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -172,6 +174,21 @@ def test_select_checkpoint_writes_the_chosen_candidate_as_a_policy(tmp_path: Pat
     # What is not a run is named.
     r = _script("select_checkpoint.py", str(tmp_path / "bench"), "--episodes", "1", "--conditions", "nominal")
     assert r.returncode == 2 and "holds no model.json" in r.stderr
+    # One of a kind's runs: their chosen candidates on more validation episodes, ties to the last.
+    twin = tmp_path / "ppo_twin"
+    shutil.copytree(run, twin)
+    across = ["--across", str(tmp_path / "one"), "--episodes", "2", "--conditions", "nominal"]
+    r = _script("select_checkpoint.py", str(run), str(twin), *across)
+    assert r.returncode == 0, r.stderr[-2000:]
+    one = json.loads((tmp_path / "one" / "model.json").read_text())
+    assert one["across"]["chosen"] == str(twin) and list(one["across"]["runs"]) == [str(run), str(twin)]
+    assert one["across"]["episodes"] == [VALIDATION_SEED0, VALIDATION_SEED0 + 1]
+    assert one["timesteps"] == meta["timesteps"]
+    assert (tmp_path / "one" / "model.zip").read_bytes() == (twin / "selected" / "model.zip").read_bytes()
+    assert f"**{twin}** (chosen)" in r.stdout
+    shutil.rmtree(twin / "selected")
+    r = _script("select_checkpoint.py", str(run), str(twin), *across)
+    assert r.returncode == 2 and f"{twin} holds no selected/model.zip: choose each run's candidate first" in r.stderr
 
 
 def test_ppo_learns_to_follow_better_than_random(tmp_path: Path) -> None:
