@@ -18,11 +18,11 @@ from packaging.requirements import Requirement
 import carfollow
 from carfollow import benchmark
 from carfollow.errors import ConfigError
-from carfollow.evaluation import agent_kwargs
+from carfollow.evaluation import VALIDATION_SEED0, agent_kwargs
 from carfollow.policies import model_env_kwargs, pretrained_path, resolve
 
 ROOT = Path(__file__).resolve().parent.parent
-NAMES = ["ppo", "ppo_dr", "residual_dr"]
+NAMES = ["ppo", "ppo_dr", "residual_dr", "residual_obs"]
 BEGIN, END = "<!-- pretrained:begin -->", "<!-- pretrained:end -->"
 
 
@@ -35,6 +35,12 @@ def test_each_kind_ships_small_with_its_training_command() -> None:
         assert meta["command"].startswith("python baselines/train.py --preset fast")
         assert meta["algo"] == "ppo" and meta["hyperparameters"]["n_epochs"] == 5
     assert model_env_kwargs("pretrained:residual_dr")["residual"] == {"base": "smc", "scale": 0.5}
+    obs = model_env_kwargs("pretrained:residual_obs")
+    assert obs["residual"] == {"base": "smc", "scale": 0.5} and obs["observer"] == {"observed": True}
+    assert obs["reward"] == {"steering_rate": 0.2} and obs["randomize"]["sensor_noise_scale"] == [0.0, 2.5]
+    # Chosen among its kind's runs on validation episodes only: the choice's record ships with it.
+    across = json.loads(pretrained_path("residual_obs").with_suffix(".json").read_text())["across"]
+    assert len(across["runs"]) == 10 and across["episodes"][0] == VALIDATION_SEED0
     assert resolve("pretrained:ppo+safety").endswith("ppo.zip+safety")
 
 
@@ -52,7 +58,8 @@ def test_a_pretrained_policy_acts_through_predict() -> None:
 
 
 def test_unknown_names_list_the_shipped_ones() -> None:
-    with pytest.raises(ConfigError, match="pretrained policy 'sac' does not exist; allowed: ppo, ppo_dr, residual_dr"):
+    allowed = "allowed: ppo, ppo_dr, residual_dr, residual_obs"
+    with pytest.raises(ConfigError, match=f"pretrained policy 'sac' does not exist; {allowed}"):
         carfollow.pretrained("sac")
     with pytest.raises(ConfigError, match="pretrained policy 'x'"):
         carfollow.make_policy("pretrained:x", carfollow.make("carfollow/Random-v0"))
@@ -71,8 +78,9 @@ def test_the_simulate_command_takes_a_pretrained_spec(tmp_path: Path) -> None:
 PAGE = ROOT / "docs" / "learned.md"
 
 
-#: The page's tables: the training machine's, and torch 2.15's on AVX2 and AVX-512 CPUs alike. A
-#: brittle policy's closed-loop episodes part ways where float32 kernels round differently.
+#: The page's tables: the machine's that trained the first three (an older torch), and torch 2.15's
+#: on AVX2 and AVX-512 CPUs alike, which has every file. A brittle policy's closed-loop episodes
+#: part ways where float32 kernels round differently.
 TABLES = {
     "the training machine": (BEGIN, END),
     "torch 2.15": ("<!-- pretrained-torch-2.15:begin -->", "<!-- pretrained-torch-2.15:end -->"),
@@ -112,11 +120,15 @@ def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() ->
     data = benchmark.run(benchmark.parse_policies(specs), n_episodes=20, progress=False)
     got = table_rows(benchmark.markdown(data), specs)
     tables = {table: docs_rows(table, specs) for table in TABLES}
-    assert all(set(rows) == set(specs) for rows in tables.values())
-    assert tables["the training machine"] != tables["torch 2.15"]
-    assert got in tables.values(), "\n".join(f"{spec}: {got[spec]}" for spec in specs)
-    command = "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr --episodes 20"
-    assert re.search(re.escape(command), PAGE.read_text())
+    assert set(tables["torch 2.15"]) == set(specs) and set(tables["the training machine"]) == set(specs[:3])
+    assert tables["the training machine"] != {s: tables["torch 2.15"][s] for s in specs[:3]}
+    matched = [t for t, rows in tables.items() if all(got[s] == r for s, r in rows.items())]
+    assert matched, "\n".join(f"{spec}: {got[spec]}" for spec in specs)
+    command = (
+        "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr "
+        "pretrained:residual_obs --episodes 20"
+    )
+    assert command in re.sub(r"\\\n\s*", "", PAGE.read_text())  # a command continued over lines, joined
 
 
 def test_a_pretrained_policy_plays_behind_the_safety_filter_in_the_benchmark() -> None:

@@ -409,8 +409,8 @@ def resolve(spec: str) -> str:
 
 
 def pretrained(name: str) -> Any:
-    """The shipped policy ``name`` (``"ppo"``, ``"ppo_dr"``, ``"residual_dr"``; see
-    :func:`pretrained_names`) as a stable-baselines3 model: ``predict(obs, deterministic=True)``
+    """The shipped policy ``name`` (``"ppo"``, ``"ppo_dr"``, ``"residual_dr"``, ``"residual_obs"``;
+    see :func:`pretrained_names`) as a stable-baselines3 model: ``predict(obs, deterministic=True)``
     on an env with its side of the training env, ``carfollow.agent_kwargs("pretrained:NAME")``
     (its control rate, observation and action; the world is yours to choose; :func:`model_env_kwargs`
     gives the whole training env)."""
