@@ -105,6 +105,17 @@ def test_bad_env_config_is_refused_on_the_driver_naming_the_field() -> None:
         rllib.configure_platoon(PPOConfig(), {"followers": 0})
 
 
+def test_runners_wait_for_their_samples_however_loaded_the_machine() -> None:
+    # RLlib's 60 s default drops a slow iteration's samples and its result's env_runners metrics.
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    assert PPOConfig().sample_timeout_s == 60.0
+    assert rllib.configure(PPOConfig(), "carfollow/Random-v0").sample_timeout_s is None
+    assert rllib.configure_platoon(PPOConfig()).sample_timeout_s is None
+    config = rllib.algorithm_config("ppo", "carfollow/Platoon-v0", KWARGS, 1, 1, 0, {}, multi_agent=True)
+    assert config.sample_timeout_s is None
+
+
 def test_native_and_python_loop_runners_sample_the_same_episodes() -> None:
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 

@@ -192,14 +192,21 @@ def register(env_id: str, name: str | None = None) -> str:
     return name or env_id
 
 
+#: The env runners' ``sample_timeout_s``: none, they wait for their samples. RLlib's default
+#: (60 s) drops an iteration's samples when a runner takes longer, as it can on a loaded machine,
+#: and that iteration's result then has no ``env_runners`` metrics (a ``KeyError`` for whoever
+#: reads them); a carfollow env never stalls, so waiting loses nothing.
+SAMPLE_TIMEOUT_S = None
+
+
 def configure(config: Any, env_id: str, env_config: Mapping[str, Any] | None = None, native: bool = True) -> Any:
     """``config`` (an RLlib ``AlgorithmConfig``) on ``env_id`` with ``env_config``, validated
     here first; its env runners step the native batch (``native=False``: RLlib's Python loop
-    over single envs)."""
+    over single envs) and wait for their samples (:data:`SAMPLE_TIMEOUT_S`)."""
     env_config = dict(env_config or {})
     EnvCreator(env_id)(env_config).close()
     return config.environment(register(env_id), env_config=env_config).env_runners(
-        gym_env_vectorize_mode="vector_entry_point" if native else "sync"
+        gym_env_vectorize_mode="vector_entry_point" if native else "sync", sample_timeout_s=SAMPLE_TIMEOUT_S
     )
 
 
@@ -216,6 +223,7 @@ def configure_platoon(config: Any, env_config: Mapping[str, Any] | None = None, 
     register_env(name, PlatoonCreator())
     return (
         config.environment(name, env_config=env_config)
+        .env_runners(sample_timeout_s=SAMPLE_TIMEOUT_S)
         .multi_agent(policies={SHARED_POLICY}, policy_mapping_fn=_shared)
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED_POLICY: RLModuleSpec()}))
     )
