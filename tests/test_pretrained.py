@@ -5,7 +5,6 @@ files (deterministic inference on the benchmark's episodes)."""
 from __future__ import annotations
 
 import json
-import re
 import subprocess
 import sys
 import tomllib
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from packaging.requirements import Requirement
+from test_docs import commands
 
 import carfollow
 from carfollow import benchmark
@@ -128,7 +128,7 @@ def test_the_docs_table_of_pretrained_policies_is_reproduced_from_the_files() ->
         "carfollow benchmark --policies smc pretrained:ppo pretrained:ppo_dr pretrained:residual_dr "
         "pretrained:residual_obs --episodes 20"
     )
-    assert command in re.sub(r"\\\n\s*", "", PAGE.read_text())  # a command continued over lines, joined
+    assert any(c.startswith(command) for c in commands([PAGE]))
 
 
 def test_a_pretrained_policy_plays_behind_the_safety_filter_in_the_benchmark() -> None:
