@@ -138,6 +138,23 @@ def test_outcome_measures_the_impact_and_the_iso_limits() -> None:
     assert protocol.outcome(close, 0.01)["iso_violations"] == ["time_gap < 0.8"]
 
 
+def test_the_validation_protocols_build_between_the_reports_tests() -> None:
+    grids = protocol.VALIDATION_PROTOCOLS
+    assert list(grids) == list(protocol.PROTOCOLS)
+    for name, grid in grids.items():
+        report = protocol.PROTOCOLS[name]
+        assert (grid.scenario, grid.sweep) == (report.scenario, report.sweep)
+        # A choice that plays them never plays a test it is reported on.
+        assert {protocol.describe(t) for t in grid.tests}.isdisjoint(protocol.describe(t) for t in report.tests)
+        for test in grid.tests:  # each is within the protocol's ranges
+            gym.make("carfollow/LaneChange-v0", scenario=grid.scenario, protocol=test).reset(seed=0)
+    data = protocol.run({"smc": ["smc"]}, ["ccrb"], progress=False, validation=True)
+    assert data["protocols"]["ccrb"]["tests"] == list(grids["ccrb"].tests)
+    assert len(data["results"]["ccrb"]["smc"]) == 4
+    with pytest.raises(carfollow.ConfigError, match="protocol = 'ccrx'; allowed: ccrs, ccrm, ccrb, cut_in, cut_out"):
+        protocol.run({"smc": ["smc"]}, ["ccrx"], progress=False, validation=True)
+
+
 def test_the_protocol_command_reports_every_test(tmp_path, capsys) -> None:
     out = tmp_path / "protocol"
     code = main(["protocol", "--policies", "smc", "pd", "--protocols", "ccrb", "cut_out", "--out", str(out), "--quiet"])
@@ -151,6 +168,19 @@ def test_the_protocol_command_reports_every_test(tmp_path, capsys) -> None:
     assert (out / "protocol.png").stat().st_size > 10_000
     printed = capsys.readouterr().out
     assert "Collisions from" in printed and "protocol.png" in printed
+    assert data["validation"] is False and md.startswith("# Test protocols\n")
+    # --validation plays the tests between the report's, and says so.
+    val = tmp_path / "validation"
+    assert (
+        main(["protocol", "--policies", "smc", "--protocols", "ccrb", "--validation", "--out", str(val), "--quiet"])
+        == 0
+    )
+    data = json.loads((val / "protocol.json").read_text())
+    assert data["validation"] is True and data["protocols"]["ccrb"]["tests"] == list(
+        protocol.VALIDATION_PROTOCOLS["ccrb"].tests
+    )
+    assert (val / "protocol.md").read_text().startswith("# Test protocols (validation)\n")
+    capsys.readouterr()
     # A bad protocol name or seed count is a usage error naming it.
     assert main(["protocol", "--seeds", "0", "--out", str(out)]) == 2
     assert "--seeds = 0" in capsys.readouterr().err

@@ -19,12 +19,13 @@ carfollow benchmark --policies smc idm pd random PATH.zip PATH.rllib 'LABEL=GLOB
     the score and of the failure rate. --ray spreads the runs over a Ray cluster's CPUs.
 
 carfollow protocol --policies smc idm pd ... [--protocols ccrs ccrm ccrb cut_in cut_out] [--seeds N]
-                   [--condition NAME] [--set SECTION.FIELD=VALUE ...] --out DIR
+                   [--condition NAME] [--set SECTION.FIELD=VALUE ...] [--validation] --out DIR
     The field's test protocols: every test of Euro NCAP's CCRs (10-80 km/h), CCRm (30-80 km/h)
     and CCRb (12/40 m, 2/6 m/s^2) grids and of the ACC cut-in and cut-out grids per policy;
     writes protocol.md (per test: collision, impact speed, speed reduction, minimum gap and TTC,
     decelerations, jerk, the ISO 15622 limits broken; the speed from which each policy collides),
-    protocol.json and protocol.png.
+    protocol.json and protocol.png. --validation plays the tests between those instead (CCRs at
+    12.5-77.5 km/h, ...: what baselines/select_checkpoint.py --protocols chooses on).
 
 carfollow import-trajectories --format highd|ngsim|sumo-fcd IN ... --out FILE [--min-duration S]
     Converts highD recordings (XX_tracks.csv beside its meta files), NGSIM trajectory files or
@@ -189,7 +190,8 @@ def _cmd_protocol(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise carfollow.ConfigError(f"--seeds = {args.seeds}; allowed: an integer >= 1")
     over = parse_set(args.set or [])
-    data = protocol.run(policies, args.protocols, list(range(args.seeds)), args.condition, over, not args.quiet)
+    seeds = list(range(args.seeds))
+    data = protocol.run(policies, args.protocols, seeds, args.condition, over, not args.quiet, args.validation)
     paths = protocol.write(data, args.out)
     md = paths[1].read_text()
     print(md[: md.index("\n## ", md.index("## Collisions from") + 5)].rstrip())
@@ -326,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="as for benchmark: smc, idm, pd, mpc, pretrained:NAME, PATH.zip, 'LABEL=GLOB'")  # fmt: skip
     r.add_argument("--protocols", nargs="+", choices=["ccrs", "ccrm", "ccrb", "cut_in", "cut_out"],
                    help="a subset (default: all)")  # fmt: skip
+    r.add_argument("--validation", action="store_true",
+                   help="play the tests between the report's instead (what a choice of policies plays)")  # fmt: skip
     r.add_argument("--seeds", type=int, default=1, help="seeds per test (sensor noise; default 1)")
     r.add_argument("--condition", default="nominal", help="a benchmark condition to run the tests in (default nominal)")
     r.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",

@@ -29,6 +29,7 @@ from carfollow.errors import ConfigError
 __all__ = [
     "ISO_15622",
     "PROTOCOLS",
+    "VALIDATION_PROTOCOLS",
     "Grid",
     "collides_from",
     "collision_onset",
@@ -84,6 +85,25 @@ PROTOCOLS = {
     # A stopped car revealed 40 m ahead of the car in front (farther when it needs more to leave).
     "cut_out": Grid(
         "cut_out", "speed [km/h]", tuple({"speed": float(v), "target_speed": 0.0} for v in range(30, 121, 10))
+    ),
+}
+
+#: The same protocols at parameters between the report's, none of them a test of ``PROTOCOLS``:
+#: what a choice of policies may play (``baselines/select_checkpoint.py --protocols``) without
+#: choosing on the tests it is reported on.
+VALIDATION_PROTOCOLS = {
+    "ccrs": Grid("ccrs", "speed [km/h]", tuple({"speed": v + 2.5} for v in range(10, 80, 5))),
+    "ccrm": Grid("ccrm", "speed [km/h]", tuple({"speed": v + 2.5} for v in range(30, 80, 5))),
+    "ccrb": Grid(
+        "ccrb", "gap [m], decel [m/s²]", tuple({"gap": g, "decel": d} for g in (20.0, 30.0) for d in (3.0, 5.0))
+    ),
+    "cut_in": Grid(
+        "cut_in",
+        "gap [m] at the cut-in",
+        tuple({"target_speed": 100.0 - dv, "gap": g} for dv in (15.0, 25.0) for g in (7.5, 15.0, 25.0)),
+    ),
+    "cut_out": Grid(
+        "cut_out", "speed [km/h]", tuple({"speed": float(v), "target_speed": 0.0} for v in range(35, 116, 10))
     ),
 }
 
@@ -170,9 +190,11 @@ def run(
     condition: str = "nominal",
     sections: Mapping[str, Any] | None = None,
     progress: bool = True,
+    validation: bool = False,
 ) -> dict[str, Any]:
-    """Plays every test of every protocol (``PROTOCOLS``; all by default) with every run of every
-    policy (``carfollow.benchmark.parse_policies``'s labels) for every seed, in ``condition`` (a
+    """Plays every test of every protocol (``PROTOCOLS``, or with ``validation``
+    ``VALIDATION_PROTOCOLS``; all by default) with every run of every policy
+    (``carfollow.benchmark.parse_policies``'s labels) for every seed, in ``condition`` (a
     benchmark condition's sections, then ``sections`` over them); returns the report's data."""
     from tqdm import tqdm
 
@@ -180,10 +202,11 @@ def run(
     from carfollow.policies import make_policy
     from carfollow.vector import CarFollowVectorEnv
 
-    names = list(protocols or PROTOCOLS)
+    grids = VALIDATION_PROTOCOLS if validation else PROTOCOLS
+    names = list(protocols or grids)
     for n in names:
-        if n not in PROTOCOLS:
-            raise ConfigError(f"protocol = {n!r}; allowed: {', '.join(PROTOCOLS)}")
+        if n not in grids:
+            raise ConfigError(f"protocol = {n!r}; allowed: {', '.join(grids)}")
     if condition not in ALL_CONDITIONS:
         raise ConfigError(f"condition = {condition!r}; allowed: {', '.join(ALL_CONDITIONS)}")
     if not seeds:
@@ -196,7 +219,7 @@ def run(
     }
     with tqdm(total=len(jobs), desc="protocol", unit="run", disable=not progress) as bar:
         for p, label, spec in jobs:
-            grid, policy = PROTOCOLS[p], None
+            grid, policy = grids[p], None
             per_test: list[list[dict[str, Any]]] = []
             for test in grid.tests:
                 cell = merge_sections(world, {"protocol": test})
@@ -210,11 +233,11 @@ def run(
             bar.update()
     return {
         "protocols": {
-            p: {"scenario": PROTOCOLS[p].scenario, "sweep": PROTOCOLS[p].sweep, "tests": list(PROTOCOLS[p].tests)}
-            for p in names
+            p: {"scenario": grids[p].scenario, "sweep": grids[p].sweep, "tests": list(grids[p].tests)} for p in names
         },
         "policies": {label: list(runs) for label, runs in policies.items()},
         "seeds": list(seeds),
+        "validation": validation,
         "condition": condition,
         "sections": dict(sections or {}),
         "iso_15622": {k: {"metric": m, "bound": b} for k, (m, b, _) in ISO_15622.items()},
@@ -288,8 +311,13 @@ def markdown(data: Mapping[str, Any]) -> str:
     """The report: per protocol, a table of every test per policy, and the onset of collisions."""
     seeds = data["seeds"]
     lines = [
-        "# Test protocols",
+        "# Test protocols" + (" (validation)" if data.get("validation") else ""),
         "",
+        *(
+            ["The tests between the report's (`VALIDATION_PROTOCOLS`), which a choice of policies plays.", ""]
+            if data.get("validation")
+            else []
+        ),
         f"Condition `{data['condition']}`{_over(data)}; {len(seeds)} seed(s) per test and run; a policy's cells are "
         "means over its runs and seeds (collision: the share of them that collided). Distances bumper to bumper; "
         "speeds in km/h.",
