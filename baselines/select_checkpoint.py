@@ -4,6 +4,7 @@ conditions and episodes that the benchmark never plays.
     python baselines/select_checkpoint.py runs/residual_dr/seed* [--last 4] [--episodes 16]
         [--conditions NAME ...] [--ray ADDRESS]
     python baselines/select_checkpoint.py runs/residual_dr/seed* --across OUT [--episodes 48]
+        [--protocols [NAME ...]]
 
 A run of ``baselines/train.py`` ends with its final model; with ``--checkpoint-every`` it also
 keeps checkpoints (``checkpoints/rl_model_N_steps.zip``). The candidates are the final model and
@@ -28,6 +29,14 @@ kind's pick without looking at the benchmark): the candidates are the runs' ``se
 than the runs' choice played, so that the pick does not ride on the episodes that chose each
 run's candidate: the first of them are the same), and the same order of keys chooses. Writes
 ``OUT/model.zip`` and its ``model.json`` (the chosen run's, with the table of the runs).
+
+``--protocols`` (either mode) also plays the field's test protocols, Euro NCAP's car-to-car rear
+tests and the ACC cut-in and cut-out (all of them, or the protocols named), at the parameters
+between the report's (``carfollow.protocol.VALIDATION_PROTOCOLS``: CCRs at 12.5 to 77.5 km/h, the
+cut-out to a stopped car at 35 to 115 km/h, ...; ``carfollow protocol`` plays the others), and
+the reference does too: each test in which a candidate's car touches the one it follows and the
+reference's does not counts as one more failed episode beyond the reference's. The table counts
+each one's tests touched, and the record lists them.
 """
 
 from __future__ import annotations
@@ -40,11 +49,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from carfollow import cluster
+from carfollow import cluster, protocol
 from carfollow.conditions import VALIDATION
 from carfollow.errors import ConfigError
 from carfollow.evaluation import VALIDATION_SEED0
 from carfollow.metrics import summarize
+from carfollow.protocol import VALIDATION_PROTOCOLS, describe
 
 #: Which of a candidate's numbers the choice reads, per condition.
 Summary = Mapping[str, Mapping[str, Any]]
@@ -80,18 +90,28 @@ def failed(summary: Mapping[str, Any]) -> int:
     return int(summary["collisions"]) + int(summary["failures"])
 
 
-def key(candidate: Summary, reference: Summary) -> tuple[int, float]:
+def key(
+    candidate: Summary, reference: Summary, touched: Sequence[str] = (), reference_touched: Sequence[str] = ()
+) -> tuple[int, float]:
     """What the choice minimizes: failed episodes beyond the reference's, summed over the
-    conditions, then minus the worst margin of mean score over the reference's."""
+    conditions, with the protocol tests ``touched`` that the reference did not touch, then minus
+    the worst margin of mean score over the reference's."""
     excess = sum(max(0, failed(candidate[c]) - failed(reference[c])) for c in reference)
+    excess += len(set(touched) - set(reference_touched))
     margin = min(candidate[c]["score"] - reference[c]["score"] for c in reference)
     return excess, -margin
 
 
-def choose(summaries: Sequence[Summary], reference: Summary) -> int:
+def choose(
+    summaries: Sequence[Summary],
+    reference: Summary,
+    touched: Sequence[Sequence[str]] | None = None,
+    reference_touched: Sequence[str] = (),
+) -> int:
     """The index of the chosen candidate (they are ordered by training, the last the most
-    trained, which wins ties)."""
-    return min(range(len(summaries)), key=lambda i: (*key(summaries[i], reference), -i))
+    trained, which wins ties); ``touched``: each candidate's protocol tests touched, if played."""
+    hits = touched if touched is not None else [()] * len(summaries)
+    return min(range(len(summaries)), key=lambda i: (*key(summaries[i], reference, hits[i], reference_touched), -i))
 
 
 def play(specs: Sequence[str], conditions: Sequence[str], episodes: int, address: str | None) -> list[dict[str, Any]]:
@@ -102,44 +122,94 @@ def play(specs: Sequence[str], conditions: Sequence[str], episodes: int, address
     return [{c: summarize(next(played)) for c in conditions} for _ in specs]
 
 
-def table(labels: Sequence[str], summaries: Sequence[Summary], reference: Summary, chosen: int) -> str:
+def touches(specs: Sequence[str], protocols: Sequence[str]) -> list[list[str]]:
+    """Each spec's validation protocol tests (``VALIDATION_PROTOCOLS``) in which its car touched
+    the one it follows (``"ccrs: speed 72.5"``)."""
+    data = protocol.run(
+        {str(i): [s] for i, s in enumerate(specs)},
+        protocols,
+        seeds=(VALIDATION_SEED0,),
+        progress=False,
+        validation=True,
+    )
+    return [
+        [
+            f"{p}: {describe(test)}"
+            for p in protocols
+            for test, row in zip(data["protocols"][p]["tests"], data["results"][p][str(i)], strict=True)
+            if row["collision"] > 0.0
+        ]
+        for i in range(len(specs))
+    ]
+
+
+def table(
+    labels: Sequence[str],
+    summaries: Sequence[Summary],
+    reference: Summary,
+    chosen: int,
+    touched: Sequence[Sequence[str]] | None = None,
+    reference_touched: Sequence[str] = (),
+) -> str:
     conditions = list(reference)
-    head = "| candidate | " + " | ".join(conditions) + " | excess failures | worst margin |"
-    lines = [head, "|---|" + "---:|" * (len(conditions) + 2)]
+    column = touched is not None
+    head = "| candidate | " + " | ".join(conditions) + (" | protocol tests touched" if column else "")
+    lines = [head + " | excess failures | worst margin |", "|---|" + "---:|" * (len(conditions) + 2 + column)]
 
-    def cells(s: Summary) -> list[str]:
-        return [f"{s[c]['score']:.1f} ({failed(s[c])})" for c in conditions]
+    def cells(s: Summary, hit: Sequence[str]) -> list[str]:
+        return [f"{s[c]['score']:.1f} ({failed(s[c])})" for c in conditions] + ([str(len(hit))] if column else [])
 
-    lines.append("| smc (reference) | " + " | ".join(cells(reference)) + " | | |")
+    lines.append("| smc (reference) | " + " | ".join(cells(reference, reference_touched)) + " | | |")
+    hits = touched if touched is not None else [()] * len(summaries)
     for i, (label, s) in enumerate(zip(labels, summaries, strict=True)):
-        excess, margin = key(s, reference)
+        excess, margin = key(s, reference, hits[i], reference_touched)
         name = f"**{label}** (chosen)" if i == chosen else label
-        lines.append(f"| {name} | " + " | ".join(cells(s)) + f" | {excess} | {-margin:+.1f} |")
+        lines.append(f"| {name} | " + " | ".join(cells(s, hits[i])) + f" | {excess} | {-margin:+.1f} |")
     return "\n".join(lines)
 
 
+class Reference:
+    """The reference (``smc``) on the validation: its summary per condition and, where protocols
+    are played, its tests touched."""
+
+    def __init__(self, conditions: Sequence[str], episodes: int, protocols: Sequence[str] | None, address: str | None):
+        (self.summary,) = play(["smc"], conditions, episodes, address)
+        self.protocols = protocols
+        self.touched = touches(["smc"], protocols)[0] if protocols is not None else []
+
+
 def decide(
-    title: str, labels: Sequence[str], specs: Sequence[str], reference: Summary, entries: str, episodes: int,
+    title: str, labels: Sequence[str], specs: Sequence[str], ref: Reference, entries: str, episodes: int,
     conditions: Sequence[str], address: str | None,
 ) -> tuple[int, dict[str, Any]]:  # fmt: skip
-    """Plays the candidates ``specs``, prints their table under ``title`` and returns the chosen
-    one's index and the choice's record (the candidates' summaries under ``entries``)."""
+    """Plays the candidates ``specs`` (and the protocols the reference played), prints their table
+    under ``title`` and returns the chosen one's index and the choice's record (the candidates'
+    summaries under ``entries``)."""
     summaries = play(specs, conditions, episodes, address)
-    chosen = choose(summaries, reference)
-    md = table(labels, summaries, reference, chosen)
+    touched = touches(specs, ref.protocols) if ref.protocols is not None else None
+    chosen = choose(summaries, ref.summary, touched, ref.touched)
+    md = table(labels, summaries, ref.summary, chosen, touched, ref.touched)
     print(f"## {title}\n\nscore (failed episodes of {episodes}) per validation condition:\n\n{md}\n")
-    return chosen, {
+    record: dict[str, Any] = {
         "episodes": [VALIDATION_SEED0, VALIDATION_SEED0 + episodes - 1],
         "conditions": list(conditions),
         entries: {label: dict(s) for label, s in zip(labels, summaries, strict=True)},
-        "reference": dict(reference),
+        "reference": dict(ref.summary),
         "chosen": labels[chosen],
         "table": md,
     }
+    if touched is not None:
+        record["protocols"] = {
+            "played": list(ref.protocols or ()),
+            "touched": dict(zip(labels, touched, strict=True)),
+            "reference": ref.touched,
+        }
+    return chosen, record
 
 
-def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[str], address: str | None) -> None:
-    (reference,) = play(["smc"], conditions, episodes, address)
+def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[str], address: str | None,
+           protocols: Sequence[str] | None = None) -> None:  # fmt: skip
+    reference = Reference(conditions, episodes, protocols, address)
     for run in runs:
         meta = run_meta(run)
         cands = candidates(run, meta, last)
@@ -159,12 +229,13 @@ def select(runs: Sequence[Path], last: int, episodes: int, conditions: Sequence[
 
 
 def select_across(
-    runs: Sequence[Path], out: Path, episodes: int, conditions: Sequence[str], address: str | None
-) -> None:
+    runs: Sequence[Path], out: Path, episodes: int, conditions: Sequence[str], address: str | None,
+    protocols: Sequence[str] | None = None,
+) -> None:  # fmt: skip
     picks = [run / "selected" / "model.zip" for run in runs]
     if missing := [str(run) for run, path in zip(runs, picks, strict=True) if not path.exists()]:
         raise ConfigError(f"{', '.join(missing)} holds no selected/model.zip: choose each run's candidate first")
-    (reference,) = play(["smc"], conditions, episodes, address)
+    reference = Reference(conditions, episodes, protocols, address)
     labels = [str(run) for run in runs]
     title = f"one of {len(runs)} runs"
     chosen, record = decide(title, labels, [str(p) for p in picks], reference, "runs", episodes, conditions, address)
@@ -183,17 +254,21 @@ def main(argv: Sequence[str] | None = None) -> None:
                    metavar="NAME", help=f"a subset of the validation conditions: {', '.join(VALIDATION)}")  # fmt: skip
     p.add_argument("--across", type=Path, metavar="OUT",
                    help="choose one of the runs' selected models instead, and write it to OUT")  # fmt: skip
+    p.add_argument("--protocols", nargs="*", choices=list(VALIDATION_PROTOCOLS), metavar="NAME",
+                   help="also play the test protocols between the report's, a touch where the reference does not "
+                   f"counting as a failure (all of them, or: {', '.join(VALIDATION_PROTOCOLS)})")  # fmt: skip
     p.add_argument("--ray", metavar="ADDRESS", help="play as Ray tasks on a cluster (local, auto, ray://HOST:PORT)")
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error(f"--episodes = {args.episodes}; allowed: an integer >= 1")
     if args.last < 0:
         p.error(f"--last = {args.last}; allowed: an integer >= 0")
+    protocols = list(VALIDATION_PROTOCOLS) if args.protocols == [] else args.protocols
     try:
         if args.across is not None:
-            select_across(args.runs, args.across, args.episodes, args.conditions, args.ray)
+            select_across(args.runs, args.across, args.episodes, args.conditions, args.ray, protocols)
         else:
-            select(args.runs, args.last, args.episodes, args.conditions, args.ray)
+            select(args.runs, args.last, args.episodes, args.conditions, args.ray, protocols)
     except ConfigError as e:
         p.error(str(e))
 

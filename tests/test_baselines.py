@@ -148,6 +148,12 @@ def test_checkpoint_choice_puts_failures_first_then_the_worst_margin_then_traini
     # Ties go to the most trained (the last).
     same = {"a": s(85.0), "b": s(55.0)}
     assert choose([same, same, same], ref) == 2
+    # A protocol test touched where the reference does not is one more failure; where it does too,
+    # none.
+    best, good = {"a": s(99.0), "b": s(90.0)}, {"a": s(81.0), "b": s(51.0)}
+    assert choose([best, good], ref, [["ccrs: speed 72.5"], []], []) == 1
+    assert choose([best, good], ref, [["ccrs: speed 72.5"], []], ["ccrs: speed 72.5"]) == 0
+    assert choose([best, good], ref, [["ccrs: speed 72.5"], []], ["cut_out: speed 45"]) == 1
 
 
 def test_select_checkpoint_writes_the_chosen_candidate_as_a_policy(tmp_path: Path) -> None:
@@ -185,7 +191,15 @@ def test_select_checkpoint_writes_the_chosen_candidate_as_a_policy(tmp_path: Pat
     assert one["across"]["episodes"] == [VALIDATION_SEED0, VALIDATION_SEED0 + 1]
     assert one["timesteps"] == meta["timesteps"]
     assert (tmp_path / "one" / "model.zip").read_bytes() == (twin / "selected" / "model.zip").read_bytes()
-    assert f"**{twin}** (chosen)" in r.stdout
+    assert f"**{twin}** (chosen)" in r.stdout and "protocols" not in one["across"]
+    # With the protocols between the report's: the reference's and each run's tests touched.
+    r = _script("select_checkpoint.py", str(run), str(twin), *across, "--protocols", "ccrb")
+    assert r.returncode == 0, r.stderr[-2000:]
+    played = json.loads((tmp_path / "one" / "model.json").read_text())["across"]["protocols"]
+    assert played["played"] == ["ccrb"] and list(played["touched"]) == [str(run), str(twin)]
+    assert played["touched"][str(run)] == played["touched"][str(twin)]
+    assert all(t.startswith("ccrb: gap ") for t in played["touched"][str(run)] + played["reference"])
+    assert "| protocol tests touched |" in r.stdout
     shutil.rmtree(twin / "selected")
     r = _script("select_checkpoint.py", str(run), str(twin), *across)
     assert r.returncode == 2 and f"{twin} holds no selected/model.zip: choose each run's candidate first" in r.stderr
