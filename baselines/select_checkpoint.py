@@ -136,8 +136,8 @@ def touches(specs: Sequence[str], protocols: Sequence[str]) -> list[list[str]]:
         [
             f"{p}: {describe(test)}"
             for p in protocols
-            for test, row in zip(data["protocols"][p]["tests"], data["results"][p][str(i)], strict=True)
-            if row["collision"] > 0.0
+            for test, hit in zip(data["protocols"][p]["tests"], protocol.touched(data, p, str(i)), strict=True)
+            if hit
         ]
         for i in range(len(specs))
     ]

@@ -38,6 +38,7 @@ __all__ = [
     "outcome",
     "plot",
     "run",
+    "touched",
     "write",
 ]
 
@@ -265,6 +266,12 @@ def _summaries(runs: list[list[list[dict[str, Any]]]]) -> list[dict[str, Any]]:
     return out
 
 
+def touched(data: Mapping[str, Any], protocol: str, label: str) -> list[bool]:
+    """Per test of ``protocol``, whether ``label``'s car touched the one it follows (in any run or
+    seed)."""
+    return [r["collision"] > 0.0 for r in data["results"][protocol][label]]
+
+
 def collides_from(data: Mapping[str, Any], protocol: str, label: str) -> str:
     """Where ``label`` collides (in any run or seed): on a grid of speeds the lowest speed, and
     whether it collides at every speed above it; on another grid, in how many of its tests; and
@@ -272,7 +279,7 @@ def collides_from(data: Mapping[str, Any], protocol: str, label: str) -> str:
     above), ≤ 3.1 km/h"``, ``"3 of 12, ≤ 12.1 km/h"``)."""
     rows = data["results"][protocol][label]
     tests = data["protocols"][protocol]["tests"]
-    hit = [r["collision"] > 0.0 for r in rows]
+    hit = touched(data, protocol, label)
     if not any(hit):
         return "none"
     worst = f"≤ {max(r['impact_speed'] for r in rows):.1f} km/h"
