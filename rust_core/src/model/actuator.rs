@@ -131,6 +131,13 @@ impl Actuators {
         self.dead_time.push(cmd)
     }
 
+    /// Brings the dead time's slots of the next `steps` physics steps into the cache
+    /// ([`DelayLine::prefetch`]).
+    #[inline]
+    pub fn prefetch(&self, steps: usize) {
+        self.dead_time.prefetch(steps);
+    }
+
     /// Checks a restored state.
     pub fn validate(&self) -> Result<()> {
         self.dead_time.validate("actuators.dead_time")

@@ -246,6 +246,13 @@ impl SampledChannel {
         self.held
     }
 
+    /// Brings the delay line's slots of the next `steps` samples into the cache
+    /// ([`DelayLine::prefetch`]).
+    #[inline]
+    pub fn prefetch(&self, steps: usize) {
+        self.delay.prefetch(steps);
+    }
+
     /// The last reading.
     pub fn last(&self) -> f64 {
         self.held
@@ -330,6 +337,18 @@ impl Sensors {
             self.held[i] = self.channels[i].sample_real(truth[i], step, self.physics_hz, &mut self.rng);
         }
         Measurement::from_array(self.held)
+    }
+
+    /// Brings the delay lines' slots of the next `steps` physics steps into the cache
+    /// ([`DelayLine::prefetch`]), for the channels that are not ideal.
+    #[inline]
+    pub fn prefetch(&self, steps: usize) {
+        let mut real = self.real;
+        while real != 0 {
+            let i = real.trailing_zeros() as usize;
+            real &= real - 1;
+            self.channels[i].prefetch(steps);
+        }
     }
 
     /// The last reading.

@@ -59,6 +59,13 @@ impl V2vLink {
         self.channel.sample(accel, step, self.physics_hz, &mut self.rng)
     }
 
+    /// Brings the link's delay slots of the next `steps` physics steps into the cache
+    /// ([`crate::model::delay::DelayLine::prefetch`]).
+    #[inline]
+    pub fn prefetch(&self, steps: usize) {
+        self.channel.prefetch(steps);
+    }
+
     /// The last value received [m/s^2].
     pub fn received(&self) -> f64 {
         self.channel.last()

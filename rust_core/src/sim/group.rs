@@ -44,6 +44,7 @@ impl<L: Real> Row<L> {
             ideal_actuators: mask(&|e| e.ideal[i]),
             dead_time: mask(&|e| e.actuators[i].has_dead_time()),
             ideal_sensors: mask(&|e| e.sensors[i].is_ideal()),
+            delays: mask(&|e| !e.sensors[i].is_ideal() || e.actuators[i].has_dead_time() || e.v2v[i].is_some()),
             plant: Plant::gather(&models),
             lf: lane(&|e| e.models[i].params.lf),
             lr: lane(&|e| e.models[i].params.lr),

@@ -237,6 +237,19 @@ struct Env {
     path_lane: f64,
 }
 
+impl Env {
+    /// Brings follower `i`'s delay lines' slots of the next `steps` physics steps into the cache
+    /// (its sensors', its actuators' dead time and its V2V link's, those it has): asked for at
+    /// a control period's start, where each was a miss to memory waited for inside the steps.
+    #[inline]
+    fn prefetch_delays(&self, i: usize, steps: usize) {
+        self.sensors[i].prefetch(steps);
+        self.actuators[i].prefetch(steps);
+        if let Some(link) = &self.v2v[i] {
+            link.prefetch(steps);
+        }
+    }
+}
 
 /// One follower of every lane: what it computes at the physics rate, in the number type `L`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -258,6 +271,8 @@ struct Row<L: Real> {
     dead_time: L::Mask,
     /// Where the sensors are ideal (their readings are the truth).
     ideal_sensors: L::Mask,
+    /// Where the follower has delay lines (sensors that are not ideal, a dead time, a V2V link).
+    delays: L::Mask,
     plant: Plant<L>,
     /// The car's front axle ahead of its CG and rear axle behind it [m].
     lf: L,
@@ -616,6 +631,15 @@ impl<L: Stepped> Sim<L> {
         for j in (0..w).filter(|&j| L::mask_lane(active, j)) {
             let env = &self.envs[j];
             self.leaders.restart_lane(j, env.scenario.leader.scripted(), env.step as f64 * self.dt, &env.leader, &env.heading);
+        }
+        // The delay lines' slots of the physics steps to come, asked for at once.
+        for (i, row) in self.rows.iter().enumerate() {
+            let delayed = row.delays & active;
+            if L::any(delayed) {
+                for j in (0..w).filter(|&j| L::mask_lane(delayed, j)) {
+                    self.envs[j].prefetch_delays(i, self.substeps as usize);
+                }
+            }
         }
         L::run(self, active);
         // Restart the heading chains exactly at every control step, so that a restored state
