@@ -274,6 +274,18 @@ impl SampledChannel {
     }
 }
 
+/// The channels set in `mask` (bit `i`: channel `i`), in channel order.
+#[inline]
+fn channels_of(mut mask: u8) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let i = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            i
+        })
+    })
+}
+
 /// The sensor suite of one follower: seeded noise and dropout, delay lines, zero-order holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sensors {
@@ -330,10 +342,7 @@ impl Sensors {
         // which is the order they draw from the stream in. Skipping the ideal ones by the mask
         // saves their per-step check: a noisy suite's channels are mostly ideal.
         self.held = truth.map(|v| v + 0.0);
-        let mut real = self.real;
-        while real != 0 {
-            let i = real.trailing_zeros() as usize;
-            real &= real - 1;
+        for i in channels_of(self.real) {
             self.held[i] = self.channels[i].sample_real(truth[i], step, self.physics_hz, &mut self.rng);
         }
         Measurement::from_array(self.held)
@@ -343,10 +352,7 @@ impl Sensors {
     /// ([`DelayLine::prefetch`]), for the channels that are not ideal.
     #[inline]
     pub fn prefetch(&self, steps: usize) {
-        let mut real = self.real;
-        while real != 0 {
-            let i = real.trailing_zeros() as usize;
-            real &= real - 1;
+        for i in channels_of(self.real) {
             self.channels[i].prefetch(steps);
         }
     }

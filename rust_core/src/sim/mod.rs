@@ -239,8 +239,7 @@ struct Env {
 
 impl Env {
     /// Brings follower `i`'s delay lines' slots of the next `steps` physics steps into the cache
-    /// (its sensors', its actuators' dead time and its V2V link's, those it has): asked for at
-    /// a control period's start, where each was a miss to memory waited for inside the steps.
+    /// (its sensors', its actuators' dead time and its V2V link's, those it has).
     #[inline]
     fn prefetch_delays(&self, i: usize, steps: usize) {
         self.sensors[i].prefetch(steps);
@@ -560,7 +559,24 @@ impl Stepped for f64 {
 impl Stepped for Wide {
     #[inline]
     fn run(sim: &mut Sim<Wide>, active: LaneMask<WIDTH>) {
+        sim.prefetch_delays(active);
         run_wide(sim, active);
+    }
+}
+
+impl Sim<Wide> {
+    /// The delay lines' slots of the control period's physics steps, asked for at once for the
+    /// lanes in `active` before the steps: in a batch each was a miss to memory. Lane groups
+    /// only: a single env's state stays in cache between its steps.
+    fn prefetch_delays(&self, active: LaneMask<WIDTH>) {
+        for (i, row) in self.rows.iter().enumerate() {
+            let delayed = row.delays & active;
+            if Wide::any(delayed) {
+                for j in (0..WIDTH).filter(|&j| Wide::mask_lane(delayed, j)) {
+                    self.envs[j].prefetch_delays(i, self.substeps as usize);
+                }
+            }
+        }
     }
 }
 
@@ -631,15 +647,6 @@ impl<L: Stepped> Sim<L> {
         for j in (0..w).filter(|&j| L::mask_lane(active, j)) {
             let env = &self.envs[j];
             self.leaders.restart_lane(j, env.scenario.leader.scripted(), env.step as f64 * self.dt, &env.leader, &env.heading);
-        }
-        // The delay lines' slots of the physics steps to come, asked for at once.
-        for (i, row) in self.rows.iter().enumerate() {
-            let delayed = row.delays & active;
-            if L::any(delayed) {
-                for j in (0..w).filter(|&j| L::mask_lane(delayed, j)) {
-                    self.envs[j].prefetch_delays(i, self.substeps as usize);
-                }
-            }
         }
         L::run(self, active);
         // Restart the heading chains exactly at every control step, so that a restored state
