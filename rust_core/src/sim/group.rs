@@ -1,13 +1,43 @@
 //! One-env sims gathered into the lanes of one, and taken back out: the batch steps groups of
-//! envs as one [`Sim`] of `L::LANES` lanes, each lane the exact state of one env.
+//! envs as one [`Sim`] of `L::LANES` lanes, each lane the exact state of one env; and what a lane
+//! group alone does before its physics steps (fetching its delay lines ahead).
 
 use crate::error::{Error, Result, inconsistent};
 use crate::leader::lanes::LeaderLanes;
-use crate::model::lanes::Real;
+use crate::model::lanes::{LaneMask, Real, WIDTH, Wide};
 use crate::model::vehicle::{Command, Plant, VehicleModel, VehicleState};
 use crate::sensing::observer::{Channel, ObserverLanes, Observers};
 use crate::sensing::sensors::Measurement;
 use crate::sim::{Env, FollowerState, Row, Sim};
+
+impl Env {
+    /// Brings follower `i`'s delay lines' slots of the next `steps` physics steps into the cache
+    /// (its sensors', its actuators' dead time and its V2V link's, those it has).
+    #[inline]
+    fn prefetch_delays(&self, i: usize, steps: usize) {
+        self.sensors[i].prefetch(steps);
+        self.actuators[i].prefetch(steps);
+        if let Some(link) = &self.v2v[i] {
+            link.prefetch(steps);
+        }
+    }
+}
+
+impl Sim<Wide> {
+    /// The delay lines' slots of the control period's physics steps, asked for at once for the
+    /// lanes in `active` before the steps: in a batch each was a miss to memory. Lane groups
+    /// only: a single env's state stays in cache between its steps.
+    pub(super) fn prefetch_delays(&self, active: LaneMask<WIDTH>) {
+        for (i, row) in self.rows.iter().enumerate() {
+            let delayed = row.delays & active;
+            if Wide::any(delayed) {
+                for j in (0..WIDTH).filter(|&j| Wide::mask_lane(delayed, j)) {
+                    self.envs[j].prefetch_delays(i, self.substeps as usize);
+                }
+            }
+        }
+    }
+}
 
 impl<L: Real> Row<L> {
     /// Copies the state (not the parameters) of every lane from `o`.

@@ -237,19 +237,6 @@ struct Env {
     path_lane: f64,
 }
 
-impl Env {
-    /// Brings follower `i`'s delay lines' slots of the next `steps` physics steps into the cache
-    /// (its sensors', its actuators' dead time and its V2V link's, those it has).
-    #[inline]
-    fn prefetch_delays(&self, i: usize, steps: usize) {
-        self.sensors[i].prefetch(steps);
-        self.actuators[i].prefetch(steps);
-        if let Some(link) = &self.v2v[i] {
-            link.prefetch(steps);
-        }
-    }
-}
-
 /// One follower of every lane: what it computes at the physics rate, in the number type `L`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Row<L: Real> {
@@ -561,22 +548,6 @@ impl Stepped for Wide {
     fn run(sim: &mut Sim<Wide>, active: LaneMask<WIDTH>) {
         sim.prefetch_delays(active);
         run_wide(sim, active);
-    }
-}
-
-impl Sim<Wide> {
-    /// The delay lines' slots of the control period's physics steps, asked for at once for the
-    /// lanes in `active` before the steps: in a batch each was a miss to memory. Lane groups
-    /// only: a single env's state stays in cache between its steps.
-    fn prefetch_delays(&self, active: LaneMask<WIDTH>) {
-        for (i, row) in self.rows.iter().enumerate() {
-            let delayed = row.delays & active;
-            if Wide::any(delayed) {
-                for j in (0..WIDTH).filter(|&j| Wide::mask_lane(delayed, j)) {
-                    self.envs[j].prefetch_delays(i, self.substeps as usize);
-                }
-            }
-        }
     }
 }
 
