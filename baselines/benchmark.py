@@ -185,12 +185,13 @@ def training(seconds: float) -> dict[str, float]:
     for label, preset in (("defaults", None), *((name, name) for name in PRESETS["ppo"])):
         s = defaults("ppo", preset=preset)
         hp = s["hyperparameters"]
-        net = "x".join(map(str, hp["policy_kwargs"]["net_arch"]["pi"]))
+        pi, vf = ("x".join(map(str, hp["policy_kwargs"]["net_arch"][k])) for k in ("pi", "vf"))
+        net = f"{pi} nets" if pi == vf else f"{pi} actor, {vf} critic"
         with tempfile.TemporaryDirectory() as tmp:
             path = train(s, 10**12, 0, Path(tmp), 100_000, 8, 10**12, False, False, max_seconds=seconds)
             meta = json.loads(path.with_suffix(".json").read_text())
         samples = hp["n_steps"] * s["n_envs"]
-        name = (f"PPO {label} ({s['n_envs']} envs, {net} nets, {samples} samples x {hp['n_epochs']} epochs "
+        name = (f"PPO {label} ({s['n_envs']} envs, {net}, {samples} samples x {hp['n_epochs']} epochs "
                 f"in minibatches of {hp['batch_size']}, lr {hp['learning_rate']:g})")  # fmt: skip
         results[name] = meta["timesteps"] / meta["train_seconds"]
         inputs = gym.make(s["env"], **s["env_kwargs"]).observation_space.shape[0]

@@ -16,7 +16,8 @@ the agent acts at 20 Hz).
 A YAML ``--config`` file may hold ``algo``, ``env``, ``n_envs``, ``env_kwargs`` (any of the env's
 configuration sections: ``vehicle``, ``road``, ``sensors``, ``actuators``, ``randomize``, ...) and
 ``hyperparameters`` (merged over the defaults, or over a ``--preset``'s: ``fast`` trains PPO at
-27-48 k env-steps/s here, ``fast_wide`` its 2 x 128 networks at about 20 k; see
+27-75 k env-steps/s depending on the CPU and how busy it is, ``fast_critic`` (a 2 x 128 critic) and
+``fast_wide`` (2 x 128 networks) at 0.75-0.9x and 0.6-0.7x that and reach the defaults' score; see
 ``carfollow.training.PRESETS``); ``--domain-randomization`` merges the ranges that span the
 benchmark's conditions into the env kwargs, ``--env-kwargs JSON`` any others, and
 ``--set KEY=VALUE`` overrides one hyperparameter (VALUE is read as YAML; ``1e-4`` is a number).
@@ -75,7 +76,9 @@ def main() -> None:
     p.add_argument("--timesteps", type=int, default=600_000, help="environment steps (default 600000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
-        "--preset", help="a named configuration over the defaults (carfollow.training.PRESETS: ppo 'fast', 'fast_wide')"
+        "--preset",
+        help="a named configuration over the defaults (carfollow.training.PRESETS: ppo 'fast', 'fast_wide', "
+        "'fast_critic')",
     )
     p.add_argument("--n-envs", type=int, help="envs in the batch (default per algorithm)")
     p.add_argument(

@@ -184,12 +184,17 @@ def test_the_fast_presets_and_their_errors() -> None:
     assert s["n_envs"] == 128 and s["hyperparameters"]["batch_size"] == 2048
     assert s["hyperparameters"]["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "vf": [64, 64]}
     assert s["hyperparameters"]["gamma"] == defaults("ppo")["hyperparameters"]["gamma"]
-    wide = defaults("ppo", preset="fast_wide")
-    assert wide["hyperparameters"]["policy_kwargs"]["net_arch"] == {"pi": [128, 128], "vf": [128, 128]}
-    assert {k: v for k, v in wide["hyperparameters"].items() if k != "policy_kwargs"} == {
-        k: v for k, v in s["hyperparameters"].items() if k != "policy_kwargs"
-    }
-    with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast, fast_wide"):
+    # The variants change the networks only, and keep the rest of the policy's arguments.
+    for name, arch in (
+        ("fast_wide", {"pi": [128, 128], "vf": [128, 128]}),
+        ("fast_critic", {"pi": [64, 64], "vf": [128, 128]}),
+    ):
+        hp = defaults("ppo", preset=name)["hyperparameters"]
+        assert hp["policy_kwargs"] == {**s["hyperparameters"]["policy_kwargs"], "net_arch": arch}, name
+        assert {k: v for k, v in hp.items() if k != "policy_kwargs"} == {
+            k: v for k, v in s["hyperparameters"].items() if k != "policy_kwargs"
+        }, name
+    with pytest.raises(ConfigError, match="preset = 'turbo' for ppo; allowed: fast, fast_wide, fast_critic"):
         defaults("ppo", preset="turbo")
 
 

@@ -141,6 +141,15 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "fast_wide": merge_sections(
             _FAST, {"hyperparameters": {"policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]}}}}
         ),
+        # The fast batch with the 2 x 64 actor and a 2 x 128 critic: what the 2 x 64 networks lack
+        # is the value estimate's capacity, and the actor's passes are the rollouts' too. At
+        # 0.75-0.9x fast's speed (53 k env-steps/s on a quiet 2-core AVX-512 machine) and 1.2-1.5x
+        # fast_wide's, its held-out mean over five seeds of 5 M steps reaches the defaults' score
+        # (docs: learned controllers). fast_wide with 4 epochs instead ran as fast, but two of its
+        # five seeds fell back.
+        "fast_critic": merge_sections(
+            _FAST, {"hyperparameters": {"policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [128, 128]}}}}
+        ),
     },
 }
 
