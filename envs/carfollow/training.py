@@ -128,7 +128,7 @@ _FAST: dict[str, Any] = {
 #: 2 x 64 networks suffice, and 128 envs of the native batch fill 8192-sample rollouts that 5
 #: epochs of 2048-sample minibatches learn from at a learning rate of 1e-3 (the larger batch takes
 #: the larger step). 66-75 k env-steps/s end to end on a quiet 2-core AVX-512 machine, 8-10x the
-#: defaults (40-48 k when it is busy), and 27 k, 7x, on a 2-core AVX2 one
+#: defaults (31-48 k when it is busy), and 27 k, 7x, on a 2-core AVX2 one
 #: (``baselines/benchmark.py --training``); it
 #: learns the first 95 % of the defaults' score sooner, but levels off below it (docs: learned
 #: controllers).
