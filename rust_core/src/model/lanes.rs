@@ -490,7 +490,8 @@ fn atan_select<L: Real>(x: L) -> L {
     let big = a.gt(L::splat(ATAN_T3P8));
     let mid = !big & a.gt(L::splat(0.66));
     let one = L::splat(1.0);
-    let t = L::select(big, -(one / a), L::select(mid, (a - one) / (a + one), a));
+    // The outer ranges' divisions only where a lane is in them: a tire's slip mostly is not.
+    let t = if L::any(big | mid) { L::select(big, -(one / a), L::select(mid, (a - one) / (a + one), a)) } else { a };
     let y0 = L::select(big, L::splat(std::f64::consts::FRAC_PI_2), L::select(mid, L::splat(std::f64::consts::FRAC_PI_4), L::splat(0.0)));
     let more = L::select(big, L::splat(ATAN_MOREBITS), L::select(mid, L::splat(0.5 * ATAN_MOREBITS), L::splat(0.0)));
     atan_tail(x, t, y0, more)
@@ -519,8 +520,16 @@ fn sin_select<L: Real>(x: L) -> L {
     let oct = j - L::splat(8.0) * (j * L::splat(0.125)).floor(); // j mod 8, in {0, 2, 4, 6}
     let flip = oct.gt(L::splat(3.0));
     let oct = L::select(flip, oct - L::splat(4.0), oct); // 0 or 2
-    let (cosine, sine) = (sin_tail(a, j, true), sin_tail(a, j, false));
-    let y = L::select(oct.gt(L::splat(1.0)), cosine, sine);
+    // The polynomial of each lane's octant, each only where a lane needs it: the sine's argument
+    // in the Magic Formula is mostly below pi / 4, where every lane takes the sine's.
+    let cosine = oct.gt(L::splat(1.0));
+    let y = if !L::any(cosine) {
+        sin_tail(a, j, false)
+    } else if L::all(cosine) {
+        sin_tail(a, j, true)
+    } else {
+        L::select(cosine, sin_tail(a, j, true), sin_tail(a, j, false))
+    };
     // The sign: that of x, flipped in the lower half-turn.
     let s = L::select(flip, -y, y);
     L::select(x.lt(L::splat(0.0)), -s, s)
@@ -581,6 +590,16 @@ mod tests {
         // the lane form's bits.
         for k in -3000..3000 {
             let xs = Wide::from_fn(|i| (k * WIDTH as i64 + i as i64) as f64 * 0.0137);
+            for i in 0..WIDTH {
+                assert_eq!(atan(xs).lane(i).to_bits(), atan(xs.lane(i)).to_bits(), "atan({})", xs.lane(i));
+                assert_eq!(sin(xs).lane(i).to_bits(), sin(xs.lane(i)).to_bits(), "sin({})", xs.lane(i));
+            }
+        }
+        // Lane groups wholly in one range or octant and mixed ones: each of the selection's paths
+        // (the polynomials computed only where a lane needs them).
+        let picks = [0.05, -0.3, 0.9, -1.7, 3.0, -20.0, 2.2, -5.5];
+        for (a, b) in (0..picks.len()).flat_map(|a| (0..picks.len()).map(move |b| (a, b))) {
+            let xs = Wide::from_fn(|i| (if i < WIDTH / 2 { picks[a] } else { picks[b] }) * (1.0 + i as f64 * 1e-3));
             for i in 0..WIDTH {
                 assert_eq!(atan(xs).lane(i).to_bits(), atan(xs.lane(i)).to_bits(), "atan({})", xs.lane(i));
                 assert_eq!(sin(xs).lane(i).to_bits(), sin(xs.lane(i)).to_bits(), "sin({})", xs.lane(i));
