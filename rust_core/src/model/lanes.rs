@@ -586,24 +586,23 @@ mod tests {
             assert_eq!(xs.clamp(Wide::splat(-1.0), Wide::splat(1.0)).lane(i), x.clamp(-1.0, 1.0));
             assert_eq!(xs.sgn().lane(i), if x > 0.0 { 1.0 } else if x < 0.0 { -1.0 } else { 0.0 });
         }
-        // Every range and octant, and the far and non-finite ends: the one-lane branches give
-        // the lane form's bits.
-        for k in -3000..3000 {
-            let xs = Wide::from_fn(|i| (k * WIDTH as i64 + i as i64) as f64 * 0.0137);
+        // The lane form's atan and sin, lane by lane, against the scalar's bits.
+        let agree = |xs: Wide| {
             for i in 0..WIDTH {
                 assert_eq!(atan(xs).lane(i).to_bits(), atan(xs.lane(i)).to_bits(), "atan({})", xs.lane(i));
                 assert_eq!(sin(xs).lane(i).to_bits(), sin(xs.lane(i)).to_bits(), "sin({})", xs.lane(i));
             }
+        };
+        // Every range and octant, and the far and non-finite ends: the one-lane branches give
+        // the lane form's bits.
+        for k in -3000..3000 {
+            agree(Wide::from_fn(|i| (k * WIDTH as i64 + i as i64) as f64 * 0.0137));
         }
         // Lane groups wholly in one range or octant and mixed ones: each of the selection's paths
         // (the polynomials computed only where a lane needs them).
         let picks = [0.05, -0.3, 0.9, -1.7, 3.0, -20.0, 2.2, -5.5];
         for (a, b) in (0..picks.len()).flat_map(|a| (0..picks.len()).map(move |b| (a, b))) {
-            let xs = Wide::from_fn(|i| (if i < WIDTH / 2 { picks[a] } else { picks[b] }) * (1.0 + i as f64 * 1e-3));
-            for i in 0..WIDTH {
-                assert_eq!(atan(xs).lane(i).to_bits(), atan(xs.lane(i)).to_bits(), "atan({})", xs.lane(i));
-                assert_eq!(sin(xs).lane(i).to_bits(), sin(xs.lane(i)).to_bits(), "sin({})", xs.lane(i));
-            }
+            agree(Wide::from_fn(|i| (if i < WIDTH / 2 { picks[a] } else { picks[b] }) * (1.0 + i as f64 * 1e-3)));
         }
         let ends = Wide::from_fn(|i| [1e17, -3e16, f64::INFINITY, f64::NAN, -0.0, 1e-300, 5e15, -f64::INFINITY][i]);
         let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
