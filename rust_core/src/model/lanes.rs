@@ -588,9 +588,10 @@ mod tests {
         }
         // The lane form's atan and sin, lane by lane, against the scalar's bits.
         let agree = |xs: Wide| {
+            let (a, s) = (atan(xs), sin(xs));
             for i in 0..WIDTH {
-                assert_eq!(atan(xs).lane(i).to_bits(), atan(xs.lane(i)).to_bits(), "atan({})", xs.lane(i));
-                assert_eq!(sin(xs).lane(i).to_bits(), sin(xs.lane(i)).to_bits(), "sin({})", xs.lane(i));
+                assert_eq!(a.lane(i).to_bits(), atan(xs.lane(i)).to_bits(), "atan({})", xs.lane(i));
+                assert_eq!(s.lane(i).to_bits(), sin(xs.lane(i)).to_bits(), "sin({})", xs.lane(i));
             }
         };
         // Every range and octant, and the far and non-finite ends: the one-lane branches give
@@ -606,9 +607,10 @@ mod tests {
         }
         let ends = Wide::from_fn(|i| [1e17, -3e16, f64::INFINITY, f64::NAN, -0.0, 1e-300, 5e15, -f64::INFINITY][i]);
         let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        let (a, s) = (atan(ends), sin(ends));
         for i in 0..WIDTH {
-            assert!(same(atan(ends).lane(i), atan(ends.lane(i))), "atan({})", ends.lane(i));
-            assert!(same(sin(ends).lane(i), sin(ends.lane(i))), "sin({})", ends.lane(i));
+            assert!(same(a.lane(i), atan(ends.lane(i))), "atan({})", ends.lane(i));
+            assert!(same(s.lane(i), sin(ends.lane(i))), "sin({})", ends.lane(i));
         }
         assert!(f64::NAN.clamp(0.0, 1.0).is_nan() && Real::clamp(f64::NAN, 0.0, 1.0).is_nan());
         assert_eq!(Real::sgn(f64::NAN), 0.0);
